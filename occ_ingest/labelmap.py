@@ -1,0 +1,174 @@
+"""SemanticKITTI-style label maps and the remap / downsampling that make ``labels/*_1_X.npy``.
+
+Remap rule (semantic-kitti-api ``evaluate_completion.py``, MonoScene/SGN/OccOoD preprocess):
+raw id -> class with ``learning_map``; every raw id whose class is 0 becomes 255 (ignored),
+except raw 0, which stays 0 (empty); invalid voxels become 255.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from occ_ingest.errors import ConfigError, FormatError, InputError
+
+IGNORE_LABEL = 255
+EMPTY_LABEL = 0
+BUILTIN_MAPS = ("occood", "stu")
+
+
+@dataclass(frozen=True)
+class LabelMap:
+    """A label map: raw ids -> training classes, with names and colours.
+
+    Attributes:
+        name: short name (``occood``, ``stu`` or the file stem).
+        labels: raw id -> name.
+        color_map: raw id -> (B, G, R) colour (SemanticKITTI stores BGR).
+        learning_map: raw id -> class id.
+        learning_map_inv: class id -> representative raw id.
+        default_class: class of raw ids missing from ``learning_map``.
+        anomaly_classes: class ids that count as anomalies (OoD positives).
+    """
+
+    name: str
+    labels: dict[int, str]
+    color_map: dict[int, tuple[int, int, int]]
+    learning_map: dict[int, int]
+    learning_map_inv: dict[int, int]
+    default_class: int = 0
+    anomaly_classes: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        for raw, cls in self.learning_map.items():
+            if raw < 0 or raw > 0xFFFF or cls < 0 or cls > 255:
+                raise ConfigError(f"label map {self.name}: bad learning_map entry {raw}: {cls}")
+
+    def class_names(self) -> dict[int, str]:
+        """Class id -> name, through ``learning_map_inv``; 255 is ``ignored``."""
+        names = {cls: self.labels.get(raw, f"class {cls}") for cls, raw in self.learning_map_inv.items()}
+        names.setdefault(EMPTY_LABEL, "empty")
+        names[IGNORE_LABEL] = "ignored"
+        return names
+
+    def class_colors_rgb(self) -> dict[int, tuple[int, int, int]]:
+        """Class id -> (R, G, B) colour (the yaml's BGR reversed)."""
+        colors = {}
+        for cls, raw in self.learning_map_inv.items():
+            b, g, r = self.color_map.get(raw, (128, 128, 128))
+            colors[cls] = (r, g, b)
+        colors[IGNORE_LABEL] = (60, 60, 60)
+        return colors
+
+    def completion_lut(self) -> NDArray[np.uint8]:
+        """(65536,) lookup raw semantic id -> completion class (ignored raw ids -> 255, raw 0 -> 0)."""
+        lut = np.full(0x10000, self.default_class, dtype=np.int32)
+        for raw, cls in self.learning_map.items():
+            lut[raw] = cls
+        lut[lut == 0] = IGNORE_LABEL
+        lut[0] = EMPTY_LABEL
+        return lut.astype(np.uint8)
+
+
+def _parse(data: object, source: str, name: str) -> LabelMap:
+    if not isinstance(data, dict):
+        raise FormatError(f"{source}: a label map must be a YAML mapping")
+    for key in ("labels", "learning_map", "learning_map_inv"):
+        if not isinstance(data.get(key), dict):
+            raise FormatError(f"{source}: missing mapping '{key}' (SemanticKITTI label-map style)")
+    try:
+        return LabelMap(
+            name=str(data.get("name", name)),
+            labels={int(k): str(v) for k, v in data["labels"].items()},
+            color_map={
+                int(k): (int(v[0]), int(v[1]), int(v[2])) for k, v in data.get("color_map", {}).items()
+            },
+            learning_map={int(k): int(v) for k, v in data["learning_map"].items()},
+            learning_map_inv={int(k): int(v) for k, v in data["learning_map_inv"].items()},
+            default_class=int(data.get("default_class", 0)),
+            anomaly_classes=tuple(int(c) for c in data.get("anomaly_classes", ())),
+        )
+    except (TypeError, ValueError, IndexError) as err:
+        raise FormatError(f"{source}: label map entries must be integers ({err})") from err
+
+
+def load_label_map(name_or_path: str | Path) -> LabelMap:
+    """Load a built-in map by name (``occood``, ``stu``) or a SemanticKITTI-style YAML file."""
+    text_name = str(name_or_path)
+    if text_name in BUILTIN_MAPS:
+        text = resources.files("occ_ingest").joinpath(f"label_maps/{text_name}.yaml").read_text()
+        return _parse(yaml.safe_load(text), f"built-in label map {text_name}", text_name)
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise InputError(f"{path}: label map not found (built-in names: {', '.join(BUILTIN_MAPS)})")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise FormatError(f"{path}: not valid YAML ({err})") from err
+    return _parse(data, str(path), path.stem)
+
+
+def remap_completion(
+    voxel_labels: NDArray[np.integer], invalid: NDArray[np.bool_] | None, label_map: LabelMap
+) -> NDArray[np.float32]:
+    """The ``*_1_1.npy`` grid: raw voxel labels through the completion remap, invalid -> 255.
+
+    Args:
+        voxel_labels: (X, Y, Z) raw semantic ids (the ``.label`` voxel file).
+        invalid: (X, Y, Z) bool ``.invalid`` grid, or None.
+        label_map: the map to apply.
+
+    Returns:
+        float32 (X, Y, Z) with class ids, 0 empty and 255 ignored or invalid.
+    """
+    out = label_map.completion_lut()[np.asarray(voxel_labels, dtype=np.uint16)].astype(np.float32)
+    if invalid is not None:
+        out[np.asarray(invalid, dtype=bool)] = IGNORE_LABEL
+    return out
+
+
+def downsample_labels(labels: NDArray[np.number], factor: int) -> NDArray[np.uint8]:
+    """MonoScene/SGN ``_downsample_label``: one class per factor^3 block.
+
+    A block that is more than 95 % empty-or-ignored becomes 0 if it has more 0 than 255, else
+    255; otherwise it takes the most frequent class in 1..254, ties to the smallest id.
+
+    Args:
+        labels: (X, Y, Z) class ids (0 empty, 255 ignored), e.g. the 1_1 grid.
+        factor: block edge in voxels; must divide every dimension.
+
+    Returns:
+        uint8 (X/f, Y/f, Z/f).
+    """
+    grid = np.asarray(labels)
+    if factor < 1 or any(n % factor for n in grid.shape):
+        raise ConfigError(f"downsampling factor {factor} does not divide grid shape {grid.shape}")
+    sx, sy, sz = (n // factor for n in grid.shape)
+    blocks = (
+        grid.astype(np.int64)
+        .reshape(sx, factor, sy, factor, sz, factor)
+        .transpose(0, 2, 4, 1, 3, 5)
+        .reshape(sx * sy * sz, factor**3)
+    )
+    n_empty = (blocks == EMPTY_LABEL).sum(axis=1)
+    n_ignored = (blocks == IGNORE_LABEL).sum(axis=1)
+    mostly_empty = (n_empty + n_ignored) > 0.95 * factor**3
+    out = np.where(n_empty > n_ignored, EMPTY_LABEL, IGNORE_LABEL).astype(np.uint8)
+
+    # At most 95 % of such a block is 0 or 255, so it holds at least one class in 1..254.
+    rows = np.nonzero(~mostly_empty)[0]
+    if rows.size:
+        sub_blocks = blocks[rows]
+        semantic = (sub_blocks > EMPTY_LABEL) & (sub_blocks < IGNORE_LABEL)
+        classes, inverse = np.unique(sub_blocks[semantic], return_inverse=True)
+        block_of_value = np.nonzero(semantic)[0]
+        counts = np.bincount(
+            block_of_value * classes.size + inverse, minlength=rows.size * classes.size
+        ).reshape(rows.size, classes.size)
+        out[rows] = classes[counts.argmax(axis=1)].astype(np.uint8)
+    return out.reshape(sx, sy, sz)
