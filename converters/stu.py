@@ -1,0 +1,615 @@
+"""STU LiDAR sequences -> VAA-STU: SemanticKITTI scene-completion voxels with anomaly labels.
+
+Input (SemanticKITTI layout): ``ROOT/<seq>/velodyne/NNNNNN.bin``, optional ``labels/NNNNNN.label``
+(0 unlabeled, 1 inlier, 2 anomaly), ``poses.txt``, ``calib.txt``, ``times.txt``, front-camera images
+``port_a_cam_0/NNNNNN.png`` and the STU ``camera_config``. Output: see the README (``OUT/<seq>/voxels``,
+``OUT/labels/<seq>``, calib, poses, images, manifest). Behaviour follows jbehley/voxelizer's
+``gen_data`` with its release config unless an option says otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.kitti import KittiCalib, read_calib, write_calib
+from occ_ingest import atomic
+from occ_ingest.aggregation import ScanFilter, VoxelVote
+from occ_ingest.errors import ConfigError, FormatError, InputError, OutputExistsError
+from occ_ingest.formats.poses import read_poses, write_poses
+from occ_ingest.formats.scan import read_labels, read_scan, scan_point_count, semantic_ids
+from occ_ingest.formats.times import read_times, write_times
+from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels, write_voxel_bits, write_voxel_labels
+from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
+from occ_ingest.labelmap import LabelMap, downsample_labels, load_label_map, remap_completion
+from occ_ingest.manifest import build_manifest, config_digest, file_sha256, read_manifest, to_jsonable
+from occ_ingest.odometry import LidarOdometry, OdometryConfig, PoseJump, implausible_steps
+from occ_ingest.visibility import VISIBILITY_MODES, VisibilityMode, occluded_and_invalid
+
+FRAME_NAME = re.compile(r"^(\d{6})\.bin$")
+IMAGE_FOLDER = "port_a_cam_0"
+CAMERA_CONFIG = "camera_config"
+DOWNSAMPLE_SCALES = {"1_2": 2, "1_8": 8}
+ANOMALY_RAW_ID = 2
+PoseSource = Literal["auto", "kiss-icp", "file"]
+BinOccupancy = Literal["label", "any"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StuConfig:
+    """Resolved options of ``occ-ingest stu`` (defaults: the reference release config).
+
+    Attributes:
+        future: scans after the current one aggregated into each frame (reference: 70).
+        stride: an output frame every ``stride`` scans (reference: 5).
+        scan_filter: per-scan range gate and ego box.
+        poses: ``file`` (input poses.txt, camera convention with the input calib Tr), ``kiss-icp``,
+            or ``auto`` (file when the input has poses.txt, else kiss-icp).
+        odometry: kiss-icp settings.
+        frames: (start, end) scan-index range of the output frames, end exclusive; None = all.
+        label_map: built-in name or YAML path for the ``*_1_X.npy`` targets.
+        camera: STU camera for calib.txt and images.
+        visibility: ``reference`` (gen_data's walk cache) or ``exact`` (every voxel walked).
+        bin_occupancy: ``label`` (reference: a voxel of ``.bin`` is set when its majority label of
+            the current scan is non-zero) or ``any`` (set when it holds any point).
+        grid: voxel grid geometry.
+    """
+
+    future: int = 70
+    stride: int = 5
+    scan_filter: ScanFilter = field(default_factory=ScanFilter)
+    poses: PoseSource = "auto"
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    frames: tuple[int, int] | None = None
+    label_map: str = "occood"
+    camera: str = "port_a_camera_0"
+    visibility: VisibilityMode = "reference"
+    bin_occupancy: BinOccupancy = "label"
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID
+
+    def __post_init__(self) -> None:
+        if self.future < 0:
+            raise ConfigError(f"--future must be >= 0, got {self.future}")
+        if self.stride < 1:
+            raise ConfigError(f"--stride must be >= 1, got {self.stride}")
+        if self.poses not in ("auto", "kiss-icp", "file"):
+            raise ConfigError(f"--poses must be kiss-icp or file, got {self.poses!r}")
+        if self.visibility not in VISIBILITY_MODES:
+            raise ConfigError(f"--visibility must be one of {', '.join(VISIBILITY_MODES)}")
+        if self.bin_occupancy not in ("label", "any"):
+            raise ConfigError(f"--bin-occupancy must be label or any, got {self.bin_occupancy!r}")
+        if self.frames is not None and not 0 <= self.frames[0] < self.frames[1]:
+            raise ConfigError(f"--frames must be START:END with 0 <= START < END, got {self.frames}")
+
+
+@dataclass(frozen=True)
+class StuSequence:
+    """The files of one input sequence, validated (names, numbering, sizes, label counts)."""
+
+    root: Path
+    name: str
+    path: Path
+    scans: tuple[Path, ...]
+    labels: tuple[Path, ...] | None
+    poses_file: Path | None
+    calib_file: Path | None
+    times_file: Path | None
+    images: tuple[Path | None, ...]
+    camera_config: Path | None
+
+
+@dataclass
+class FrameStats:
+    """Per output frame statistics written to the manifest."""
+
+    frame: int
+    scans: int
+    points: int
+    occupied: int
+    anomaly: int
+    invalid: int
+    skipped: bool = False
+
+
+@dataclass
+class StuResult:
+    """What a conversion did."""
+
+    out_dir: Path
+    frames: list[FrameStats]
+    written: int
+    reused: int
+    skipped_unlabelled: list[int]
+    pose_jumps: list[PoseJump]
+    nonfinite_points: int
+    notes: list[str]
+
+
+def find_sequences(root: Path) -> dict[str, Path]:
+    """Sequence folders (holding ``velodyne/``) under ``root`` or ``root/sequences``, by name."""
+    found: dict[str, Path] = {}
+    for base in (root, root / "sequences"):
+        if base.is_dir():
+            for child in sorted(base.iterdir()):
+                if (child / "velodyne").is_dir():
+                    found.setdefault(child.name, child)
+    return found
+
+
+def _numbered(folder: Path, suffix: str) -> dict[int, Path]:
+    files = {}
+    for path in folder.glob(f"*{suffix}"):
+        stem = path.name[: -len(suffix)]
+        if not re.fullmatch(r"\d{6}", stem):
+            raise InputError(f"{path}: name is not a 6-digit frame number + {suffix}")
+        files[int(stem)] = path
+    return files
+
+
+def open_sequence(root: Path, name: str, camera_config: Path | None = None) -> StuSequence:
+    """Find and validate sequence ``name`` under ``root``; raise InputError/FormatError when broken."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: dataset root not found")
+    sequences = find_sequences(root)
+    if name not in sequences:
+        listed = ", ".join(sequences) or "none"
+        raise InputError(f"{root}: no sequence {name!r} (sequences with velodyne/ found: {listed})")
+    path = sequences[name]
+    scans = _numbered(path / "velodyne", ".bin")
+    if not scans:
+        raise InputError(f"{path / 'velodyne'}: no NNNNNN.bin scans")
+    numbers = sorted(scans)
+    missing = sorted(set(range(numbers[-1] + 1)) - set(numbers))
+    if missing:
+        raise InputError(
+            f"{path / 'velodyne'}: scan numbering has gaps "
+            f"(missing {', '.join(f'{m:06d}' for m in missing[:5])}"
+            f"{' ...' if len(missing) > 5 else ''}); expected 000000..{numbers[-1]:06d}"
+        )
+    scan_paths = tuple(scans[i] for i in numbers)
+    for scan in scan_paths:
+        if scan_point_count(scan) == 0:
+            raise InputError(f"{scan}: empty scan (0 points)")
+    labels: tuple[Path, ...] | None = None
+    if (path / "labels").is_dir() and any((path / "labels").glob("*.label")):
+        label_files = _numbered(path / "labels", ".label")
+        for index, scan in enumerate(scan_paths):
+            label = label_files.get(index)
+            if label is None:
+                raise InputError(
+                    f"{path / 'labels' / f'{index:06d}.label'}: missing (one label file per scan)"
+                )
+            n_labels, n_points = label.stat().st_size // 4, scan_point_count(scan)
+            if label.stat().st_size % 4 or n_labels != n_points:
+                raise FormatError(f"{label}: {n_labels} labels, expected {n_points} (one uint32 per point)")
+        labels = tuple(label_files[i] for i in range(len(scan_paths)))
+    images = tuple(
+        p if (p := path / IMAGE_FOLDER / f"{i:06d}.png").is_file() else None for i in range(len(scan_paths))
+    )
+    if camera_config is None:
+        for candidate in (path / CAMERA_CONFIG, root / CAMERA_CONFIG):
+            if candidate.is_dir():
+                camera_config = candidate
+                break
+    elif not Path(camera_config).is_dir():
+        raise InputError(f"{camera_config}: camera configuration folder not found")
+
+    def optional(file: str) -> Path | None:
+        return path / file if (path / file).is_file() else None
+
+    return StuSequence(
+        root=root,
+        name=name,
+        path=path,
+        scans=scan_paths,
+        labels=labels,
+        poses_file=optional("poses.txt"),
+        calib_file=optional("calib.txt"),
+        times_file=optional("times.txt"),
+        images=images,
+        camera_config=Path(camera_config) if camera_config is not None else None,
+    )
+
+
+def output_frames(n_scans: int, stride: int, frames: tuple[int, int] | None) -> list[int]:
+    """Output frame numbers: every ``stride``-th scan from 0 (the last one the stride reaches too)."""
+    start, end = frames if frames is not None else (0, n_scans)
+    return [t for t in range(0, n_scans, stride) if start <= t < min(end, n_scans)]
+
+
+@dataclass
+class _Scan:
+    points: NDArray[np.float32]  # (M, 3) gated, LiDAR frame
+    labels: NDArray[np.uint16]  # (M,) raw semantic ids
+    n_raw: int
+    labelled: bool  # any raw point with a label > 0 (the reference's frame test)
+
+
+class _ScanCache:
+    """Sliding window of gated scans: each scan is read and filtered once."""
+
+    def __init__(self, sequence: StuSequence, scan_filter: ScanFilter) -> None:
+        self.sequence = sequence
+        self.scan_filter = scan_filter
+        self._cache: dict[int, _Scan] = {}
+        self._nonfinite: dict[int, int] = {}
+
+    def get(self, index: int) -> _Scan:
+        if index not in self._cache:
+            self._cache[index] = self._load(index)
+        return self._cache[index]
+
+    def evict_before(self, index: int) -> None:
+        for key in [k for k in self._cache if k < index]:
+            del self._cache[key]
+
+    def nonfinite_points(self, n_scans: int) -> int:
+        """NaN/inf points dropped from scans 0..n_scans-1 (scans not loaded yet are counted now)."""
+        for index in range(n_scans):
+            if index not in self._nonfinite:
+                raw = read_scan(self.sequence.scans[index])
+                self._nonfinite[index] = int(np.count_nonzero(~np.all(np.isfinite(raw[:, :3]), axis=1)))
+        return sum(self._nonfinite[i] for i in range(n_scans))
+
+    def _load(self, index: int) -> _Scan:
+        path = self.sequence.scans[index]
+        raw = read_scan(path)
+        if self.sequence.labels is not None:
+            labels = semantic_ids(read_labels(self.sequence.labels[index], expected_count=len(raw)))
+        else:
+            labels = np.zeros(len(raw), dtype=np.uint16)
+        finite = np.all(np.isfinite(raw[:, :3]), axis=1)
+        if not finite.any():
+            raise InputError(f"{path}: no finite points")
+        keep = finite.copy()
+        keep[finite] = self.scan_filter.keep(raw[finite])
+        self._nonfinite[index] = int((~finite).sum())
+        return _Scan(
+            points=np.ascontiguousarray(raw[keep, :3]),
+            labels=labels[keep],
+            n_raw=len(raw),
+            labelled=bool(np.any(labels > 0)),
+        )
+
+
+def _T_lidar_from_camera_poses(
+    poses_cam: NDArray[np.float64], Tr: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """LiDAR poses T = Tr^-1 P Tr from KITTI camera-convention poses P (N, 4, 4), world = scan 0."""
+    T = np.linalg.inv(Tr) @ poses_cam @ Tr
+    return np.linalg.inv(T[0]) @ T
+
+
+def _resolve_calib(sequence: StuSequence, config: StuConfig, notes: list[str]) -> KittiCalib:
+    if sequence.camera_config is not None:
+        from calib.stu import stu_kitti_calib
+
+        return stu_kitti_calib(sequence.camera_config, config.camera)
+    if sequence.calib_file is not None:
+        notes.append(f"no camera configuration: calib.txt copied from {sequence.calib_file}")
+        return read_calib(sequence.calib_file)
+    notes.append("no camera configuration and no calib.txt: identity P0..P3 and Tr written")
+    return KittiCalib.from_camera(np.eye(3, 4), np.eye(4))
+
+
+def _input_Tr(sequence: StuSequence) -> NDArray[np.float64]:
+    return read_calib(sequence.calib_file).T_cam_lidar if sequence.calib_file is not None else np.eye(4)
+
+
+def load_or_estimate_poses(
+    sequence: StuSequence,
+    config: StuConfig,
+    n_needed: int,
+    on_scan: Callable[[int], None] | None = None,
+) -> tuple[NDArray[np.float64], str]:
+    """(N, 4, 4) LiDAR poses (world = scan 0) for the first ``n_needed`` scans, and their source."""
+    source = config.poses
+    if source == "auto":
+        source = "file" if sequence.poses_file is not None else "kiss-icp"
+    if source == "file":
+        if sequence.poses_file is None:
+            raise InputError(
+                f"{sequence.path / 'poses.txt'}: missing (--poses file needs it; or use --poses kiss-icp)"
+            )
+        poses_cam = read_poses(sequence.poses_file)
+        if len(poses_cam) != len(sequence.scans):
+            raise FormatError(
+                f"{sequence.poses_file}: {len(poses_cam)} poses, "
+                f"expected {len(sequence.scans)} (one per scan)"
+            )
+        return _T_lidar_from_camera_poses(poses_cam, _input_Tr(sequence)), "file"
+    odometry = LidarOdometry(config.odometry)
+    poses = []
+    for index in range(n_needed):
+        raw = read_scan(sequence.scans[index])
+        poses.append(odometry.register(raw[np.all(np.isfinite(raw[:, :3]), axis=1)]))
+        if on_scan is not None:
+            on_scan(index)
+    return np.stack(poses), "kiss-icp"
+
+
+def _frame_paths(out_seq: Path, labels_dir: Path, frame: int) -> dict[str, Path]:
+    stem = f"{frame:06d}"
+    paths = {
+        suffix: out_seq / "voxels" / f"{stem}{suffix}"
+        for suffix in (".bin", ".label", ".invalid", ".occluded")
+    }
+    paths["1_1"] = labels_dir / f"{stem}_1_1.npy"
+    for scale in DOWNSAMPLE_SCALES:
+        paths[scale] = labels_dir / f"{stem}_{scale}.npy"
+    return paths
+
+
+def voxelize_frame(
+    frame: int,
+    window: list[int],
+    cache: _ScanCache,
+    poses: NDArray[np.float64],
+    config: StuConfig,
+) -> tuple[NDArray[np.bool_], NDArray[np.uint16], NDArray[np.bool_], NDArray[np.bool_]]:
+    """Voxel grids of one output frame.
+
+    Args:
+        frame: the current scan index t.
+        window: scan indices aggregated: t, then the future scans (the reference's last frame holds
+            t alone: its future list is t itself).
+        cache: gated scans.
+        poses: (N, 4, 4) LiDAR poses, world = scan 0.
+
+    Returns:
+        ``.bin`` (X, Y, Z) bool of the current scan, ``.label`` majority raw ids, ``.occluded`` and
+        ``.invalid`` bool grids.
+    """
+    grid = config.grid
+    T_frame_world = np.linalg.inv(poses[frame])
+    current = cache.get(frame)
+    label_values = np.unique(np.concatenate([np.unique(cache.get(s).labels) for s in window]))
+    current_vote = VoxelVote(grid, np.unique(current.labels))
+    current_vote.add(current.points, current.labels, np.eye(4))
+    aggregated = VoxelVote(grid, label_values)
+    for scan_index in window:
+        scan = cache.get(scan_index)
+        aggregated.add(scan.points, scan.labels, T_frame_world @ poses[scan_index])
+    if config.bin_occupancy == "label":
+        bin_grid = current_vote.majority_labels() != 0
+    else:
+        bin_grid = current_vote.occupied()
+    occupied = aggregated.occupied()
+    future = window[1:] or [frame]
+    origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in [frame, *future]])
+    occluded, invalid = occluded_and_invalid(occupied, origins, grid, mode=config.visibility)
+    return bin_grid, aggregated.majority_labels(), occluded, invalid
+
+
+def _write_frame(
+    paths: dict[str, Path],
+    grids: tuple[NDArray[np.bool_], NDArray[np.uint16], NDArray[np.bool_], NDArray[np.bool_]],
+    label_map: LabelMap,
+    grid: VoxelGridSpec,
+) -> None:
+    bin_grid, labels, occluded, invalid = grids
+    target = remap_completion(labels, invalid, label_map)
+    for scale, factor in DOWNSAMPLE_SCALES.items():
+        atomic.save_npy(paths[scale], downsample_labels(target, factor))
+    atomic.save_npy(paths["1_1"], target)
+    write_voxel_bits(paths[".bin"], bin_grid, grid)
+    write_voxel_bits(paths[".occluded"], occluded, grid)
+    write_voxel_bits(paths[".invalid"], invalid, grid)
+    # The .label file last: downstream tools list frames by globbing voxels/*.label.
+    write_voxel_labels(paths[".label"], labels, grid)
+
+
+def _stats_from_files(
+    frame: int, paths: dict[str, Path], n_points: int, n_scans: int, grid: VoxelGridSpec
+) -> FrameStats:
+    labels = read_voxel_labels(paths[".label"], grid)
+    invalid = read_voxel_bits(paths[".invalid"], grid)
+    return FrameStats(
+        frame=frame,
+        scans=n_scans,
+        points=n_points,
+        occupied=int(np.count_nonzero(labels)),
+        anomaly=int(np.count_nonzero(labels == ANOMALY_RAW_ID)),
+        invalid=int(np.count_nonzero(invalid)),
+        skipped=True,
+    )
+
+
+def _undistorted_images(
+    sequence: StuSequence, frames: list[int], out_seq: Path, config: StuConfig, force: bool
+) -> Iterator[int]:
+    """Write undistorted front-camera images of the output frames; yields each frame written."""
+    if sequence.camera_config is None or not any(sequence.images[f] for f in frames):
+        return
+    import cv2
+
+    from calib.stu import load_stu_camera
+
+    camera = load_stu_camera(sequence.camera_config, config.camera)
+    for frame in frames:
+        source = sequence.images[frame]
+        target = out_seq / "image" / IMAGE_FOLDER / f"{frame:06d}.png"
+        if source is None or (target.exists() and not force):
+            continue
+        image = cv2.imread(str(source), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise FormatError(f"{source}: not a readable PNG image")
+        ok, encoded = cv2.imencode(".png", camera.undistort(image))
+        if not ok:  # pragma: no cover - OpenCV failure
+            raise FormatError(f"{target}: PNG encoding failed")
+        atomic.write_bytes(target, encoded.tobytes())
+        yield frame
+
+
+def _check_existing(out_seq: Path, digest: str, force: bool) -> bool:
+    """True when the output exists from the same config (resume); refuse other configs without force."""
+    manifest_path = out_seq / "manifest.json"
+    manifest = read_manifest(manifest_path)
+    if manifest is None:
+        if not force and (out_seq / "voxels").is_dir() and any((out_seq / "voxels").iterdir()):
+            raise OutputExistsError(
+                f"{out_seq}: voxels exist without a manifest.json; use --force to overwrite"
+            )
+        return False
+    if manifest.get("config_digest") == digest:
+        return True
+    if not force:
+        raise OutputExistsError(
+            f"{manifest_path}: output was made with another config (digest {manifest.get('config_digest')}, "
+            f"now {digest}); use --force to overwrite or choose another --out"
+        )
+    return False
+
+
+ProgressCallback = Callable[[str, int, int], None]
+
+
+def convert_sequence(
+    sequence: StuSequence,
+    out_root: Path,
+    config: StuConfig,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+    recorder: Any = None,
+) -> StuResult:
+    """Voxelize one STU sequence into ``out_root`` (see the module docstring for the layout).
+
+    Args:
+        sequence: validated input (:func:`open_sequence`).
+        out_root: dataset root; writes ``<seq>/...`` and ``labels/<seq>/...`` below it.
+        config: resolved options.
+        force: redo frames that exist, and overwrite output made with another config.
+        progress: called as (stage, done, total) while working.
+        recorder: optional viewer recorder with ``log_voxel_frame`` (``--rerun``).
+    """
+    label_map = load_label_map(config.label_map)
+    out_seq = Path(out_root) / sequence.name
+    labels_dir = Path(out_root) / "labels" / sequence.name
+    n_scans = len(sequence.scans)
+    frames = output_frames(n_scans, config.stride, config.frames)
+    if not frames:
+        raise ConfigError(f"--frames {config.frames} selects no output frame of {n_scans} scans")
+    inputs = {
+        "root": sequence.root,
+        "sequence": sequence.path,
+        "scans": len(sequence.scans),
+        "labels": sequence.labels is not None,
+        "poses_file": sequence.poses_file,
+        "calib_file": sequence.calib_file,
+        "camera_config": sequence.camera_config,
+        "checksums": {
+            str(p.relative_to(sequence.path)): file_sha256(p)
+            for p in (sequence.poses_file, sequence.calib_file, sequence.times_file)
+            if p is not None
+        },
+    }
+    digest = config_digest({"config": config, "inputs": inputs})
+    resume = _check_existing(out_seq, digest, force) and not force
+    notes: list[str] = []
+    calib = _resolve_calib(sequence, config, notes)
+    cache = _ScanCache(sequence, config.scan_filter)
+    n_needed = min(n_scans, frames[-1] + config.future + 1)
+
+    def report(stage: str, done: int, total: int) -> None:
+        if progress is not None:
+            progress(stage, done, total)
+
+    poses, pose_source = load_or_estimate_poses(
+        sequence, config, n_needed, lambda i: report("odometry", i + 1, n_needed)
+    )
+    times = read_times(sequence.times_file) if sequence.times_file is not None else None
+    if times is not None and len(times) != n_scans:
+        raise FormatError(f"{sequence.times_file}: {len(times)} times, expected {n_scans} (one per scan)")
+    jumps = implausible_steps(
+        poses, None if times is None else times[: len(poses)], config.odometry.max_speed
+    )
+
+    stats: list[FrameStats] = []
+    skipped_unlabelled: list[int] = []
+    written = reused = 0
+    for done, frame in enumerate(frames):
+        window = [frame, *range(frame + 1, min(n_scans, frame + config.future + 1))]
+        paths = _frame_paths(out_seq, labels_dir, frame)
+        if resume and all(p.exists() for p in paths.values()):
+            current = cache.get(frame)
+            stats.append(_stats_from_files(frame, paths, current.n_raw, len(window), config.grid))
+            reused += 1
+        else:
+            cache.evict_before(frame)
+            if sequence.labels is not None and not any(cache.get(s).labelled for s in window[1:] or window):
+                skipped_unlabelled.append(frame)
+                report("voxelize", done + 1, len(frames))
+                continue
+            grids = voxelize_frame(frame, window, cache, poses, config)
+            _write_frame(paths, grids, label_map, config.grid)
+            written += 1
+            _, labels, occluded, invalid = grids
+            stats.append(
+                FrameStats(
+                    frame=frame,
+                    scans=len(window),
+                    points=cache.get(frame).n_raw,
+                    occupied=int(np.count_nonzero(labels)),
+                    anomaly=int(np.count_nonzero(labels == ANOMALY_RAW_ID)),
+                    invalid=int(np.count_nonzero(invalid)),
+                )
+            )
+            if recorder is not None:
+                recorder.log_voxel_frame(frame, labels, invalid, occluded, poses[frame])
+        report("voxelize", done + 1, len(frames))
+    for i, _frame in enumerate(_undistorted_images(sequence, frames, out_seq, config, force)):
+        report("images", i + 1, len(frames))
+
+    nonfinite = cache.nonfinite_points(n_needed)
+    if written or not resume or not (out_seq / "manifest.json").exists():
+        write_calib(out_seq / "calib.txt", calib)
+        Tr = calib.T_cam_lidar
+        write_poses(out_seq / "poses.txt", Tr @ poses @ np.linalg.inv(Tr))
+        if times is not None:
+            write_times(out_seq / "times.txt", times[: len(poses)])
+        manifest = build_manifest(
+            command="occ-ingest stu",
+            config={"config": config, "inputs": inputs},
+            inputs=inputs,
+            label_map=label_map.name,
+            pose_source=pose_source,
+            poses_written=len(poses),
+            notes=notes,
+            pose_jumps=[dataclasses.asdict(j) for j in jumps],
+            nonfinite_points_dropped=nonfinite,
+            frames_skipped_unlabelled=skipped_unlabelled,
+            frames=[dataclasses.asdict(s) for s in stats],
+        )
+        manifest["config_digest"] = digest
+        atomic.write_text(out_seq / "manifest.json", _dumps(manifest))
+    return StuResult(
+        out_dir=out_seq,
+        frames=stats,
+        written=written,
+        reused=reused,
+        skipped_unlabelled=skipped_unlabelled,
+        pose_jumps=jumps,
+        nonfinite_points=nonfinite,
+        notes=notes,
+    )
+
+
+def _dumps(manifest: dict[str, Any]) -> str:
+    import json
+
+    return json.dumps(to_jsonable(manifest), indent=2) + "\n"
+
+
+def default_root() -> Path | None:
+    """``$STU_ROOT`` when set."""
+    value = os.environ.get("STU_ROOT")
+    return Path(value) if value else None

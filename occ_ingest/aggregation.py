@@ -1,0 +1,126 @@
+"""Multi-scan aggregation into a voxel grid with per-voxel majority labels (jbehley/voxelizer rules).
+
+Each scan is gated in its own LiDAR frame (range and ego box), moved into the output frame t with
+``T_t^-1 T_s`` and voted into the grid: every voxel takes the raw semantic id held by most of its
+points, ties to the smaller id, and 0 when empty. Voxels are counted as occupied when they hold
+any point, whatever its label (they block lines of sight even when their majority label is 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from occ_ingest.errors import ConfigError
+from occ_ingest.grid import VoxelGridSpec
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScanFilter:
+    """Per-scan point gates, applied in the scan's own LiDAR frame (metres).
+
+    Attributes:
+        min_range, max_range: keep points with min_range <= |p| <= max_range (3D norm).
+        ego_box: (x_min, x_max, y_abs) drops x_min < x < x_max and |y| < y_abs (the vehicle);
+            None keeps every point. The reference (``hidecar``) uses (-2, 3, 2).
+    """
+
+    min_range: float = 2.5
+    max_range: float = 70.0
+    ego_box: tuple[float, float, float] | None = (-2.0, 3.0, 2.0)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.min_range < self.max_range:
+            raise ConfigError(
+                f"range gate must satisfy 0 <= min < max, got {self.min_range}, {self.max_range}"
+            )
+        if self.ego_box is not None and not (self.ego_box[0] < self.ego_box[1] and self.ego_box[2] > 0):
+            raise ConfigError(f"ego box must be (x_min < x_max, |y| > 0), got {self.ego_box}")
+
+    def keep(self, points: NDArray[np.floating]) -> NDArray[np.bool_]:
+        """(N,) mask of the points of an (N, >=3) scan that pass the gates; non-finite rows fail."""
+        xyz = np.asarray(points)[:, :3]
+        ranges = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
+        keep = (ranges >= self.min_range) & (ranges <= self.max_range)
+        if self.ego_box is not None:
+            x_min, x_max, y_abs = self.ego_box
+            keep &= ~((xyz[:, 0] > x_min) & (xyz[:, 0] < x_max) & (np.abs(xyz[:, 1]) < y_abs))
+        return keep
+
+
+@nb.njit(cache=True)
+def _accumulate(
+    counts: NDArray[np.int32],
+    points: NDArray[np.float32],
+    label_index: NDArray[np.int64],
+    transform: NDArray[np.float64],
+    min_corner: NDArray[np.float64],
+    voxel_size: float,
+) -> None:
+    """Add each point, moved by ``transform`` (4, 4), to counts[x, y, z, label_index]."""
+    nx, ny, nz, _ = counts.shape
+    inv = 1.0 / voxel_size
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        qx = transform[0, 0] * px + transform[0, 1] * py + transform[0, 2] * pz + transform[0, 3]
+        qy = transform[1, 0] * px + transform[1, 1] * py + transform[1, 2] * pz + transform[1, 3]
+        qz = transform[2, 0] * px + transform[2, 1] * py + transform[2, 2] * pz + transform[2, 3]
+        fx = np.floor((qx - min_corner[0]) * inv)
+        fy = np.floor((qy - min_corner[1]) * inv)
+        fz = np.floor((qz - min_corner[2]) * inv)
+        if fx < 0 or fy < 0 or fz < 0 or fx >= nx or fy >= ny or fz >= nz:
+            continue
+        counts[int(fx), int(fy), int(fz), label_index[i]] += 1
+
+
+class VoxelVote:
+    """Per-voxel label histograms of one output frame.
+
+    Labels are raw semantic ids; ``label_values`` lists the distinct ids that may occur (sorted), so
+    the histogram is a dense (X, Y, Z, L) count array.
+    """
+
+    def __init__(self, grid: VoxelGridSpec, label_values: NDArray[np.integer]) -> None:
+        values = np.unique(np.asarray(label_values, dtype=np.int64))
+        if values.size == 0:
+            values = np.zeros(1, dtype=np.int64)
+        self.grid = grid
+        self.label_values = values
+        self.counts = np.zeros((*grid.dims, values.size), dtype=np.int32)
+        self._min = np.asarray(grid.min_corner, dtype=np.float64)
+
+    def add(
+        self, points: NDArray[np.floating], labels: NDArray[np.integer], T_grid_scan: NDArray[np.floating]
+    ) -> None:
+        """Vote the points of one scan.
+
+        Args:
+            points: (N, >=3) gated points in the scan's LiDAR frame, metres.
+            labels: (N,) raw semantic ids (must be among ``label_values``).
+            T_grid_scan: (4, 4) transform from the scan frame into the grid frame.
+        """
+        label_index = np.searchsorted(self.label_values, np.asarray(labels, dtype=np.int64))
+        if label_index.size and (
+            label_index.max() >= self.label_values.size or np.any(self.label_values[label_index] != labels)
+        ):
+            raise ConfigError("a label is missing from the vote's label values")
+        _accumulate(
+            self.counts,
+            np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32),
+            label_index,
+            np.ascontiguousarray(T_grid_scan, dtype=np.float64),
+            self._min,
+            float(self.grid.voxel_size),
+        )
+
+    def occupied(self) -> NDArray[np.bool_]:
+        """(X, Y, Z) voxels holding at least one point."""
+        return np.asarray(self.counts.any(axis=-1), dtype=bool)
+
+    def majority_labels(self) -> NDArray[np.uint16]:
+        """(X, Y, Z) majority raw id per voxel, ties to the smaller id, empty voxels 0."""
+        winner = self.label_values[np.argmax(self.counts, axis=-1)]
+        return np.where(self.occupied(), winner, 0).astype(np.uint16)

@@ -1,0 +1,215 @@
+"""Line-of-sight visibility of voxels from sensor origins: the ``.occluded`` and ``.invalid`` grids.
+
+Definitions (jbehley/voxelizer ``gen_data``): a voxel is *occluded* when the walk from its centre to
+the current sensor origin meets an occupied voxel of the aggregated grid, the walk starting at the
+voxel itself (so occupied voxels are always occluded). A voxel is *invalid* when it is not occupied
+and is occluded from the current origin and from every future origin.
+
+The walk is the reference's 3D DDA in voxel units: ties between axes step z before y before x; it
+stops, seeing the origin, on reaching the origin's voxel (never tested) or on leaving the grid, and
+(``exit_at_zero``, the reference's behaviour) on reaching index 0 while stepping towards negative
+indices, so that slab is never tested. Voxels are visited in the reference's order, outer shells
+first, and every voxel a walk passes through takes that walk's result (the reference's cache).
+
+Modes:
+- ``reference`` (default): as ``gen_data``, every voxel a walk passes through before its end takes
+  that walk's result, and a voxel that already has a result from this origin is not walked again.
+- ``exact``: every voxel is walked from its own centre (the clean definition; slower).
+The two halves of the grid either side of the origin's y row run on two threads (walks never cross
+that row; the row is walked last), so results do not depend on thread timing.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Literal
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from occ_ingest.errors import ConfigError
+from occ_ingest.grid import VoxelGridSpec
+
+VisibilityMode = Literal["reference", "exact"]
+VISIBILITY_MODES = ("reference", "exact")
+_UNKNOWN, _FREE, _HIDDEN = 0, 1, 2
+
+
+@cache
+def _shell_order(nx: int, ny: int, nz: int) -> NDArray[np.int16]:
+    """(N, 3) voxel indices in the reference's order: per shell o, slab x = nx-1-o, then the side
+    slabs y = o and y = ny-1-o (x < nx-1-o), each in (x, y, z) C order."""
+    index = np.stack(np.meshgrid(*(np.arange(n, dtype=np.int16) for n in (nx, ny, nz)), indexing="ij"), -1)
+    parts = []
+    for o in range(min(nx, int(np.ceil(0.5 * ny)))):
+        parts.append(index[nx - o - 1].reshape(-1, 3))
+        parts.append(index[: nx - o - 1, o].reshape(-1, 3))
+        if ny - o - 1 != o:
+            parts.append(index[: nx - o - 1, ny - o - 1].reshape(-1, 3))
+    order = np.concatenate(parts)
+    order.setflags(write=False)
+    return order
+
+
+@nb.njit(cache=True)
+def _walk(
+    occ: NDArray[np.bool_],
+    state: NDArray[np.int8],
+    path: NDArray[np.int64],
+    x: int,
+    y: int,
+    z: int,
+    origin: NDArray[np.float32],
+    row: int,
+    exit_at_zero: bool,
+) -> int:
+    """Walk from voxel (x, y, z) to ``origin``; cache the result on the voxels passed; return it."""
+    nx, ny, nz = occ.shape
+    flat_stride_x, flat_stride_y = ny * nz, nz
+    if occ[x, y, z]:
+        return _HIDDEN
+    cx, cy, cz = np.float32(x + 0.5), np.float32(y + 0.5), np.float32(z + 0.5)
+    dx, dy, dz = origin[0] - cx, origin[1] - cy, origin[2] - cz
+    ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])
+    inf = np.float32(np.inf)
+    half = np.float32(0.5)
+    one = np.float32(1.0)
+    if dx < 0:
+        sx, outx = -1, 0 if exit_at_zero else -1
+    else:
+        sx, outx = 1, nx
+    if dy < 0:
+        sy, outy = -1, 0 if exit_at_zero else -1
+    else:
+        sy, outy = 1, ny
+    if dz < 0:
+        sz, outz = -1, 0 if exit_at_zero else -1
+    else:
+        sz, outz = 1, nz
+    tdx = one / abs(dx) if dx != 0 else inf
+    tdy = one / abs(dy) if dy != 0 else inf
+    tdz = one / abs(dz) if dz != 0 else inf
+    tx, ty, tz = half * tdx, half * tdy, half * tdz
+    n = 0
+    result = _FREE
+    while True:
+        if y != row:
+            path[n] = x * flat_stride_x + y * flat_stride_y + z
+            n += 1
+        if tx < ty and tx < tz:
+            x += sx
+            tx += tdx
+            if x == outx:
+                break
+        elif ty < tz:
+            y += sy
+            ty += tdy
+            if y == outy:
+                break
+        else:
+            z += sz
+            tz += tdz
+            if z == outz:
+                break
+        if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
+            break
+        if x == ex and y == ey and z == ez:
+            break
+        if occ[x, y, z]:
+            result = _HIDDEN
+            break
+    flat_state = state.reshape(-1)
+    for i in range(n):
+        flat_state[path[i]] = result
+    return result
+
+
+@nb.njit(parallel=True, cache=True)
+def _pass(
+    occ: NDArray[np.bool_],
+    coords: NDArray[np.int16],
+    origin: NDArray[np.float32],
+    inherit: bool,
+    exit_at_zero: bool,
+    last_visit_wins: bool,
+) -> NDArray[np.bool_]:
+    """Which voxels of ``coords`` ((M, 3) indices in visiting order) see ``origin`` (voxel units)?
+
+    Returns an (X, Y, Z) grid. The reference's order visits some voxels twice: with
+    ``last_visit_wins`` the later visit decides (as for ``.occluded``), else either visit seeing the
+    origin is enough (as for ``.invalid``).
+    """
+    nx, ny, nz = occ.shape
+    state = np.zeros(occ.shape, dtype=np.int8)
+    seen = np.zeros(occ.shape, dtype=np.bool_)
+    row = int(np.floor(origin[1]))
+    for part in nb.prange(2):
+        path = np.empty(nx + ny + nz + 4, dtype=np.int64)
+        for i in range(coords.shape[0]):
+            y = coords[i, 1]
+            if (part == 0 and y >= row) or (part == 1 and y <= row):
+                continue
+            x, z = coords[i, 0], coords[i, 2]
+            cached = state[x, y, z] if inherit else _UNKNOWN
+            if cached == _UNKNOWN:
+                cached = _walk(occ, state, path, x, y, z, origin, row, exit_at_zero)
+            if last_visit_wins or cached == _FREE:
+                seen[x, y, z] = cached == _FREE
+    # The origin's row last: its walks stay in the row, which the halves left uncached.
+    path = np.empty(nx + ny + nz + 4, dtype=np.int64)
+    for i in range(coords.shape[0]):
+        y = coords[i, 1]
+        if y != row:
+            continue
+        x, z = coords[i, 0], coords[i, 2]
+        cached = state[x, y, z] if inherit else _UNKNOWN
+        if cached == _UNKNOWN:
+            cached = _walk(occ, state, path, x, y, z, origin, -1, exit_at_zero)
+        if last_visit_wins or cached == _FREE:
+            seen[x, y, z] = cached == _FREE
+    return seen
+
+
+def occluded_and_invalid(
+    occupied: NDArray[np.bool_],
+    origins: NDArray[np.floating],
+    grid: VoxelGridSpec,
+    mode: VisibilityMode = "reference",
+    exit_at_zero: bool = True,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """The ``.occluded`` and ``.invalid`` grids of one output frame.
+
+    Args:
+        occupied: (X, Y, Z) bool, voxels holding at least one aggregated point (any label).
+        origins: (K, 3) sensor positions in metres in the grid frame (LiDAR frame of the output
+            scan); row 0 is the current scan's origin, the others the future scans' origins.
+        grid: the grid geometry.
+        mode: ``reference`` or ``exact`` (see the module docstring).
+        exit_at_zero: stop walks at index 0 when stepping towards negative indices (reference).
+
+    Returns:
+        occluded (X, Y, Z) bool (hidden from origin 0, or occupied) and invalid (X, Y, Z) bool
+        (not occupied and hidden from every origin).
+    """
+    if mode not in VISIBILITY_MODES:
+        raise ConfigError(f"visibility mode must be one of {', '.join(VISIBILITY_MODES)}, got {mode!r}")
+    occ = np.ascontiguousarray(occupied, dtype=np.bool_)
+    if occ.shape != grid.dims:
+        raise ConfigError(f"occupancy shape {occ.shape} does not match the grid {grid.dims}")
+    origins_vox = (
+        np.atleast_2d(np.asarray(origins, dtype=np.float64))[:, :3] - np.asarray(grid.min_corner)
+    ) / (grid.voxel_size)
+    inherit = mode == "reference"
+    order = _shell_order(*grid.dims)
+    occluded = ~_pass(occ, order, origins_vox[0].astype(np.float32), inherit, exit_at_zero, True)
+    hidden = occluded & ~occ
+    remaining = order[hidden[order[:, 0], order[:, 1], order[:, 2]]]
+    for origin in origins_vox[1:]:
+        if remaining.shape[0] == 0:
+            break
+        seen = _pass(occ, remaining, origin.astype(np.float32), inherit, exit_at_zero, False)
+        remaining = remaining[~seen[remaining[:, 0], remaining[:, 1], remaining[:, 2]]]
+    invalid = np.zeros(grid.dims, dtype=bool)
+    invalid[remaining[:, 0], remaining[:, 1], remaining[:, 2]] = True
+    return occluded, invalid
