@@ -1,0 +1,100 @@
+"""Front-camera images of the simulated scene: ray cast through the real (distorted) camera model.
+
+Each pixel's viewing ray comes from the STU camera's own intrinsics and distortion (plumb_bob or
+equidistant, via ``calib.camera.CameraModel``), so the raw image has the real lens distortion and
+lines up with the LiDAR through the real extrinsics. Shading: a flat colour per scene class
+(``mesh.CLASSES``) times a Lambertian term of the view ray, faded into the sky colour with depth.
+For speed the rays are cast at ``scale`` of the full resolution and the image is upscaled
+(nearest neighbour) to width x height.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from occ_ingest import atomic
+from occ_ingest.errors import DependencyError, FormatError
+from occ_ingest.simulation.mesh import CLASS_COLORS, SceneMesh
+from occ_ingest.simulation.raycast import Raycaster
+
+
+def pixel_rays(camera: Any, u: NDArray[np.floating], v: NDArray[np.floating]) -> NDArray[np.float64]:
+    """Unit viewing rays (N, 3) in the camera optical frame (z forward, x right, y down) of pixels u, v.
+
+    Uses the camera model's own ``unproject``/``pixel_rays`` when it has one, else undistorts with
+    OpenCV from its K, D and model name.
+    """
+    pixels = np.stack([np.ravel(u), np.ravel(v)], axis=1).astype(np.float64)
+    for name in ("pixel_rays", "unproject"):
+        method = getattr(camera, name, None)
+        if callable(method):
+            rays = np.asarray(method(pixels), dtype=np.float64)
+            rays = rays[:, :3] if rays.shape[1] >= 3 else np.concatenate([rays, np.ones((len(rays), 1))], 1)
+            return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+    import cv2
+
+    K = np.asarray(camera.K, dtype=np.float64).reshape(3, 3)
+    D = np.asarray(camera.D, dtype=np.float64).reshape(-1)
+    src = pixels.reshape(-1, 1, 2)
+    if str(camera.model) == "equidistant":
+        norm = cv2.fisheye.undistortPoints(src, K, D[:4].reshape(4, 1))
+    else:
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+        norm = cv2.undistortPointsIter(src, K, D, None, None, criteria)
+    xy = norm.reshape(-1, 2)
+    rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
+class CameraRenderer:
+    """Renders RGB images of a scene mesh through one calibrated camera."""
+
+    def __init__(self, raycaster: Raycaster, mesh: SceneMesh, camera: Any, scale: float = 0.5) -> None:
+        self.raycaster = raycaster
+        self.mesh = mesh
+        self.width, self.height = int(camera.width), int(camera.height)
+        self.small = (max(1, round(self.width * scale)), max(1, round(self.height * scale)))
+        # Pixel centres of the full-resolution image sampled at the low-resolution grid.
+        u = (np.arange(self.small[0]) + 0.5) * self.width / self.small[0] - 0.5
+        v = (np.arange(self.small[1]) + 0.5) * self.height / self.small[1] - 0.5
+        uu, vv = np.meshgrid(u, v)
+        self.rays_cam = pixel_rays(camera, uu, vv)
+
+    def render(self, T_world_cam: NDArray[np.floating]) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+        """RGB image (H, W, 3) uint8 and depth along the ray (H, W) float32 (inf = sky), full size."""
+        pose = np.asarray(T_world_cam, dtype=np.float64)
+        dirs = self.rays_cam @ pose[:3, :3].T
+        hits = self.raycaster.cast(pose[:3, 3], dirs)
+        hit = hits.triangle >= 0
+        cls = np.where(hit, self.mesh.triangle_class[np.maximum(hits.triangle, 0)], 0)
+        colour = CLASS_COLORS[cls].astype(np.float32)
+        lambert = np.abs(np.einsum("ij,ij->i", hits.normal, dirs.astype(np.float32)))
+        shade = np.where(hit, 0.35 + 0.65 * lambert, 1.0)[:, None]
+        fog = np.where(hit, np.exp(-np.where(hit, hits.t, 0.0) / 250.0), 0.0)[:, None].astype(np.float32)
+        rgb = colour * shade * fog + CLASS_COLORS[0].astype(np.float32) * (1.0 - fog)
+        w, h = self.small
+        small_rgb = np.clip(rgb, 0, 255).astype(np.uint8).reshape(h, w, 3)
+        small_depth = np.where(hit, hits.t, np.inf).astype(np.float32).reshape(h, w)
+        import cv2
+
+        size = (self.width, self.height)
+        return (
+            cv2.resize(small_rgb, size, interpolation=cv2.INTER_NEAREST),
+            cv2.resize(small_depth, size, interpolation=cv2.INTER_NEAREST),
+        )
+
+    def write(self, path: Path, T_world_cam: NDArray[np.floating]) -> None:
+        """Render and write a PNG (8-bit RGB) atomically."""
+        try:
+            import cv2
+        except ImportError as err:  # pragma: no cover - opencv is a dependency
+            raise DependencyError(f"opencv is needed to write images: {err}") from err
+        rgb, _ = self.render(T_world_cam)
+        ok, data = cv2.imencode(".png", rgb[:, :, ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        if not ok:
+            raise FormatError(f"{path}: PNG encoding failed")
+        atomic.write_bytes(Path(path), data.tobytes())
