@@ -44,7 +44,7 @@ def pixel_rays(camera: Any, u: NDArray[np.floating], v: NDArray[np.floating]) ->
         norm = cv2.fisheye.undistortPoints(src, K, D[:4].reshape(4, 1))
     else:
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
-        norm = cv2.undistortPointsIter(src, K, D, None, None, criteria)
+        norm = cv2.undistortPoints(src, K, D.reshape(-1, 1), R=None, P=None, criteria=criteria)
     xy = norm.reshape(-1, 2)
     rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)

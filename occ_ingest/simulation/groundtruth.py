@@ -1,16 +1,17 @@
 """Ground-truth surface occupancy of the scene in the SemanticKITTI grid of each scan's LiDAR frame.
 
 A voxel is occupied when a scene surface passes through it. The surfaces are sampled once on a
-regular lattice per triangle (``spacing`` metres, default 0.05 = a quarter voxel), the samples
+regular lattice per triangle (``spacing`` metres, default 0.07 = a third of a voxel), the samples
 near the trajectory are kept, and per scan they are moved into the LiDAR frame and binned.
 Values: 0 empty, 1 inlier surface, 2 anomaly surface (anomaly wins in a shared voxel).
-A surface that only grazes a voxel corner by less than about the spacing can be missed.
+A surface that only clips a voxel corner by less than about the spacing can be missed.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -21,12 +22,30 @@ from occ_ingest.simulation.mesh import ANOMALY, SceneMesh
 GROUND_TRUTH_DIR = "ground_truth"
 OCCUPANCY_DIR = "occupancy"
 POSES_LIDAR = "poses_lidar.txt"
-_TILE = 8.0
+_TILE = 4.0
 
 
-def sample_surface(
-    mesh: SceneMesh, spacing: float = 0.05, chunk: int = 4096
-) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+@numba.njit(cache=True)
+def _lattice(tris: NDArray[np.float64], n1: NDArray[np.int64], n2: NDArray[np.int64], out: NDArray[np.float32],
+             owner: NDArray[np.int64]) -> int:  # pragma: no cover - compiled
+    count = 0
+    for t in range(tris.shape[0]):
+        for i in range(n1[t] + 1):
+            a = i / n1[t]
+            for j in range(n2[t] + 1):
+                b = j / n2[t]
+                if a + b > 1.0 + 1e-9:
+                    break
+                for c in range(3):
+                    out[count, c] = tris[t, 0, c] + a * (tris[t, 1, c] - tris[t, 0, c]) + b * (
+                        tris[t, 2, c] - tris[t, 0, c]
+                    )
+                owner[count] = t
+                count += 1
+    return count
+
+
+def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """Lattice samples of every triangle: points (N, 3) float32 (world) and their labels (N,) uint8.
 
     Each triangle is sampled as v0 + a*e1 + b*e2 (a + b <= 1) with steps of at most ``spacing``
@@ -41,63 +60,100 @@ def sample_surface(
     )
     apex = np.argmax(edge_len, axis=1)  # vertex opposite the longest edge
     order = (apex[:, None] + np.arange(3)[None, :]) % 3
-    tris = np.take_along_axis(tris, order[:, :, None], axis=1)
-    e1 = tris[:, 1] - tris[:, 0]
-    e2 = tris[:, 2] - tris[:, 0]
-    n1 = np.maximum(1, np.ceil(np.linalg.norm(e1, axis=1) / spacing)).astype(np.int64)
-    n2 = np.maximum(1, np.ceil(np.linalg.norm(e2, axis=1) / spacing)).astype(np.int64)
-    points: list[NDArray[np.float32]] = []
-    labels: list[NDArray[np.uint8]] = []
-    for start in range(0, len(tris), chunk):
-        sl = slice(start, start + chunk)
-        c1, c2 = n1[sl], n2[sl]
-        counts = (c1 + 1) * (c2 + 1)
-        tri = np.repeat(np.arange(len(counts)), counts)
-        offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        local = np.arange(int(counts.sum())) - offsets[tri]
-        a = (local // (c2[tri] + 1)) / c1[tri]
-        b = (local % (c2[tri] + 1)) / c2[tri]
-        keep = a + b <= 1.0 + 1e-9
-        tri, a, b = tri[keep], a[keep], b[keep]
-        p = tris[sl][tri, 0] + a[:, None] * e1[sl][tri] + b[:, None] * e2[sl][tri]
-        points.append(p.astype(np.float32))
-        labels.append(mesh.triangle_label[sl][tri])
-    return np.concatenate(points), np.concatenate(labels)
+    tris = np.ascontiguousarray(np.take_along_axis(tris, order[:, :, None], axis=1))
+    n1 = np.maximum(1, np.ceil(np.linalg.norm(tris[:, 1] - tris[:, 0], axis=1) / spacing)).astype(np.int64)
+    n2 = np.maximum(1, np.ceil(np.linalg.norm(tris[:, 2] - tris[:, 0], axis=1) / spacing)).astype(np.int64)
+    capacity = int(np.sum((n1 + 1) * (n2 + 1)))
+    out = np.empty((capacity, 3), dtype=np.float32)
+    owner = np.empty(capacity, dtype=np.int64)
+    count = _lattice(tris, n1, n2, out, owner)
+    return out[:count].copy(), mesh.triangle_label[owner[:count]]
+
+
+@numba.njit(cache=True)
+def _bin_points(points: NDArray[np.float32], labels: NDArray[np.uint8], starts: NDArray[np.int64],
+                ends: NDArray[np.int64], rot: NDArray[np.float64], origin: NDArray[np.float64],
+                lo: NDArray[np.float64], voxel: float, dims: NDArray[np.int64],
+                out: NDArray[np.uint16]) -> None:  # pragma: no cover - compiled
+    ny, nz = dims[1], dims[2]
+    for r in range(starts.shape[0]):
+        for k in range(starts[r], ends[r]):
+            dx = points[k, 0] - origin[0]
+            dy = points[k, 1] - origin[1]
+            dz = points[k, 2] - origin[2]
+            ix = int(np.floor((rot[0, 0] * dx + rot[1, 0] * dy + rot[2, 0] * dz - lo[0]) / voxel))
+            if ix < 0 or ix >= dims[0]:
+                continue
+            iy = int(np.floor((rot[0, 1] * dx + rot[1, 1] * dy + rot[2, 1] * dz - lo[1]) / voxel))
+            if iy < 0 or iy >= ny:
+                continue
+            iz = int(np.floor((rot[0, 2] * dx + rot[1, 2] * dy + rot[2, 2] * dz - lo[2]) / voxel))
+            if iz < 0 or iz >= nz:
+                continue
+            flat = (ix * ny + iy) * nz + iz
+            value = 2 if labels[k] == 2 else 1
+            if out[flat] < value:
+                out[flat] = value
 
 
 class SurfaceOccupancy:
-    """Surface samples of a scene, tiled in world xy, for fast per-scan occupancy grids."""
+    """Surface samples of a scene near a trajectory, tiled in world xy, for fast per-scan grids."""
 
     def __init__(
         self,
         mesh: SceneMesh,
         sensor_poses: NDArray[np.floating],
         grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
-        spacing: float = 0.05,
+        spacing: float = 0.07,
     ) -> None:
-        """Sample ``mesh`` and keep samples that can fall in the grid of any of the (N, 4, 4) poses."""
+        """Sample the parts of ``mesh`` that can fall in the grid of any of the (N, 4, 4) poses.
+
+        Large triangles are first split to edges of at most 2 m (trimesh), so that the parts far
+        from the trajectory or above/below the grid's height range can be skipped.
+        """
+        import trimesh
         from scipy.spatial import cKDTree
 
         self.grid = grid
         poses = np.asarray(sensor_poses, dtype=np.float64)
-        points, labels = sample_surface(mesh, spacing)
-        corner = np.abs(np.array([grid.min_corner, grid.max_corner]))
-        reach = float(np.hypot(corner[:, 0].max(), corner[:, 1].max())) + 1.0
-        dist, nearest = cKDTree(poses[:, :2, 3]).query(points[:, :2].astype(np.float64))
-        z_rel = points[:, 2] - poses[nearest, 2, 3]
-        zr = 2.0 + max(abs(grid.min_corner[2]), abs(grid.max_corner[2]))
-        keep = (dist <= reach) & (np.abs(z_rel) <= zr)
-        points, labels = points[keep], labels[keep]
-        tiles = np.floor(points[:, :2] / _TILE).astype(np.int64)
-        self._t0 = tiles.min(axis=0) if len(tiles) else np.zeros(2, np.int64)
+        verts, faces, source = trimesh.remesh.subdivide_to_size(
+            mesh.vertices.astype(np.float64), mesh.triangles.astype(np.int64), max_edge=2.0, return_index=True
+        )
+        tri = verts[faces]
+        lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
+        reach = float(np.hypot(max(abs(lo[0]), abs(hi[0])), max(abs(lo[1]), abs(hi[1])))) + 2.0
+        dist, nearest = cKDTree(poses[:, :2, 3]).query(tri.mean(axis=1)[:, :2])
+        z_sensor = poses[nearest, 2, 3]
+        keep = (
+            (dist <= reach)
+            & (tri[:, :, 2].min(axis=1) <= z_sensor + hi[2] + 1.5)
+            & (tri[:, :, 2].max(axis=1) >= z_sensor + lo[2] - 1.5)
+        )
+        sub = SceneMesh(
+            vertices=verts.astype(np.float32),
+            triangles=faces[keep].astype(np.uint32),
+            triangle_class=mesh.triangle_class[source[keep]],
+            triangle_label=mesh.triangle_label[source[keep]],
+            triangle_reflectivity=mesh.triangle_reflectivity[source[keep]],
+        )
+        points, labels = sample_surface(sub, spacing)
+        tiles = np.floor(points[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32)
+        self._t0 = tiles.min(axis=0) if len(tiles) else np.zeros(2, np.int32)
         tiles -= self._t0
         self._ny = int(tiles[:, 1].max()) + 1 if len(tiles) else 1
         key = tiles[:, 0] * self._ny + tiles[:, 1]
-        order = np.argsort(key, kind="stable")
+        n_tiles = int(key.max()) + 1 if len(key) else 0
+        # Stable radix sort when the keys fit 16 bits (the usual case), else a stable merge sort.
+        order = np.argsort(key.astype(np.uint16) if n_tiles <= 0xFFFF else key, kind="stable")
         self.points = points[order]
         self.labels = labels[order]
-        self._key = key[order]
-        self._reach = reach
+        counts = np.bincount(key, minlength=n_tiles)
+        occupied = np.flatnonzero(counts)
+        ends = np.cumsum(counts)
+        self._starts = (ends - counts)[occupied].astype(np.int64)
+        self._ends = ends[occupied].astype(np.int64)
+        tx, ty = np.divmod(occupied, self._ny)
+        self._tile_centres = (np.stack([tx, ty], 1) + self._t0 + 0.5) * _TILE
 
     @property
     def num_samples(self) -> int:
@@ -107,30 +163,19 @@ class SurfaceOccupancy:
     def occupancy(self, T_world_lidar: NDArray[np.floating]) -> NDArray[np.uint16]:
         """uint16 (X, Y, Z) grid in the LiDAR frame of the 4x4 pose: 0 empty, 1 inlier, 2 anomaly."""
         pose = np.asarray(T_world_lidar, dtype=np.float64)
-        centre = pose[:2, 3]
-        lo = np.floor((centre - self._reach) / _TILE).astype(np.int64) - self._t0
-        hi = np.floor((centre + self._reach) / _TILE).astype(np.int64) - self._t0
-        pieces = []
-        for tx in range(max(lo[0], 0), hi[0] + 1):
-            k0 = tx * self._ny + max(lo[1], 0)
-            k1 = tx * self._ny + min(hi[1], self._ny - 1)
-            if k1 < k0:
-                continue
-            i0, i1 = np.searchsorted(self._key, [k0, k1 + 1])
-            if i1 > i0:
-                pieces.append(np.arange(i0, i1))
-        out = np.zeros(self.grid.dims, dtype=np.uint16)
-        if not pieces:
+        grid = self.grid
+        # Tiles whose centre lies within the grid's footprint grown by half a tile diagonal.
+        rel = (self._tile_centres - pose[:2, 3]) @ pose[:2, :2]
+        margin = _TILE * 0.75
+        lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
+        near = np.all((rel >= lo[:2] - margin) & (rel <= hi[:2] + margin), axis=1)
+        out = np.zeros(grid.dims, dtype=np.uint16)
+        if not near.any():
             return out
-        index = np.concatenate(pieces)
-        rot = pose[:3, :3].astype(np.float32)
-        local = (self.points[index] - pose[:3, 3].astype(np.float32)) @ rot
-        vox, inside = self.grid.point_to_index(local)
-        flat = self.grid.flat_index(vox[inside])
-        lab = self.labels[index][inside]
-        view = out.reshape(-1)
-        view[flat[lab != ANOMALY]] = 1
-        view[flat[lab == ANOMALY]] = 2
+        _bin_points(
+            self.points, self.labels, self._starts[near], self._ends[near], pose[:3, :3], pose[:3, 3],
+            lo.astype(np.float64), float(grid.voxel_size), np.asarray(grid.dims, dtype=np.int64), out.reshape(-1),
+        )
         return out
 
 

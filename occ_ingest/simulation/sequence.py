@@ -75,7 +75,7 @@ class SimulationConfig:
     images: bool = True
     image_scale: float = 0.5
     ground_truth: bool = True
-    gt_spacing: float = 0.05
+    gt_spacing: float = 0.07
     lidar: LidarConfig = field(default_factory=LidarConfig)
 
     def __post_init__(self) -> None:
