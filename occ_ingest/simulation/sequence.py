@@ -18,11 +18,11 @@ Layout written by :func:`simulate_sequence` (see the README, ``occ-ingest simula
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
 import tempfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
@@ -73,7 +73,7 @@ class SimulationConfig:
     speed: tuple[float, float] = (5.0, 15.0)
     label_range: float = 50.0
     images: bool = True
-    image_scale: float = 0.5
+    image_scale: float = 0.25
     ground_truth: bool = True
     gt_spacing: float = 0.07
     lidar: LidarConfig = field(default_factory=LidarConfig)
@@ -273,18 +273,27 @@ def default_cache_dir() -> Path:
     return base / "occ-ingest" / "sample"
 
 
-def sample_is_ready(seq: str = "1", cache_dir: Path | None = None) -> bool:
+def sample_config(seq: str = "1") -> SimulationConfig:
+    """Config of the built-in sample ``seq``: the defaults, seed 0 for sequence 1, else a seed from the name."""
+    return SimulationConfig(seed=0 if str(seq) == "1" else zlib.crc32(str(seq).encode()) % 100000)
+
+
+def sample_is_ready(seq: str = "1", cache_dir: Path | None = None, config: SimulationConfig | None = None) -> bool:
     """True when :func:`ensure_sample` would reuse an existing sample (no simulation needed)."""
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     manifest = read_manifest(root / str(seq) / "manifest.json")
-    digest = config_digest({"config": SimulationConfig(), "version": SIMULATOR_VERSION})
+    digest = config_digest({"config": config or sample_config(seq), "version": SIMULATOR_VERSION})
     return manifest is not None and manifest.get("simulation_digest") == digest
 
 
 def ensure_sample(
-    seq: str = "1", cache_dir: Path | None = None, progress: Callable[[int, int], None] | None = None
+    seq: str = "1",
+    cache_dir: Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    config: SimulationConfig | None = None,
 ) -> Path:
-    """Root folder holding the built-in simulated sample ``<root>/<seq>/`` (default config, seed 0).
+    """Root folder holding the built-in simulated sample ``<root>/<seq>/`` (:func:`sample_config`).
 
     Simulated on first use into :func:`default_cache_dir` (or ``cache_dir``); later calls reuse it.
     A stale sample (older simulator) is replaced. Safe against interruption: the sequence appears
@@ -296,11 +305,9 @@ def ensure_sample(
         root.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise InputError(f"{root}: cannot create the sample cache folder ({err})") from err
-    if sample_is_ready(seq, root):
+    config = config or sample_config(seq)
+    if sample_is_ready(seq, root, config):
         _ensure_root_camera_config(root, root / seq)
         return root
-    with contextlib.suppress(FileNotFoundError):
-        if (root / seq).exists():
-            shutil.rmtree(root / seq)
-    simulate_sequence(root, seq, config=SimulationConfig(), progress=progress)
+    simulate_sequence(root, seq, config=config, progress=progress, force=True)
     return root

@@ -115,7 +115,7 @@ def make_street(
     heading += rng.uniform(-np.pi, np.pi)
     step = np.stack([np.cos(heading), np.sin(heading)], axis=1)
     xy = np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (step[1:] + step[:-1]) * ds, axis=0)])
-    grade = 1.2 * _smooth_noise(rng, s, 220.0)
+    grade = 0.6 * _smooth_noise(rng, s, 220.0)
     grade -= np.interp(curve_start, s, grade)
     width = 11.5 + 2.2 * _smooth_noise(rng, s, 90.0, terms=2)
     width = np.clip(width, 9.0, 14.0)

@@ -1,0 +1,47 @@
+"""``occ-ingest simulate --out DIR``: write a simulated STU-layout sequence with ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def simulate(
+    out: Annotated[Path, typer.Option("--out", help="Output root; the sequence goes to OUT/<seq>/.")],
+    seq: Annotated[str, typer.Option("--seq", help="Sequence folder name.")] = "1",
+    scans: Annotated[int, typer.Option("--scans", help="Number of LiDAR scans (10 Hz).")] = 100,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed; the same seed gives identical files.")] = 0,
+    no_images: Annotated[bool, typer.Option("--no-images", help="Skip the front-camera images.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing, different OUT/<seq>.")] = False,
+) -> int:
+    """Simulate an Ouster OS-1-128 drive through a street with 2-5 anomaly objects on the road.
+
+    Writes the STU layout (velodyne/, labels/ with 0 unlabeled, 1 inlier, 2 anomaly, poses.txt,
+    calib.txt, times.txt, port_a_cam_0/ raw front-camera images, camera_config/) and, in
+    OUT/<seq>/ground_truth/, the scene's surface occupancy per scan in the SemanticKITTI grid
+    (occupancy/NNNNNN.label), the LiDAR poses (poses_lidar.txt) and the anomaly list.
+    """
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from occ_ingest.simulation import SimulationConfig, simulate_sequence
+
+    config = SimulationConfig(scans=scans, seed=seed, images=not no_images)
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("simulating"), BarColumn(), TextColumn("{task.completed}/{task.total} scans"),
+        TimeRemainingColumn(), console=console, transient=True,
+    ) as bar:
+        task = bar.add_task("simulate", total=scans)
+        path = simulate_sequence(
+            out, seq, config=config, force=force, progress=lambda done, _total: bar.update(task, completed=done)
+        )
+    Console().print(f"wrote {path}")
+    return 0
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``simulate`` to the app."""
+    app.command("simulate")(simulate)
