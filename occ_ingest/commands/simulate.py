@@ -8,11 +8,13 @@ from typing import Annotated
 import typer
 
 
-def simulate(
+def simulate(  # noqa: PLR0917 (typer options)
     out: Annotated[Path, typer.Option("--out", help="Output root; the sequence goes to OUT/<seq>/.")],
     seq: Annotated[str, typer.Option("--seq", help="Sequence folder name.")] = "1",
     scans: Annotated[int, typer.Option("--scans", help="Number of LiDAR scans (10 Hz).")] = 100,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed; the same seed gives identical files.")] = 0,
+    seed: Annotated[
+        int, typer.Option("--seed", help="Random seed; the same seed gives identical files.")
+    ] = 0,
     no_images: Annotated[bool, typer.Option("--no-images", help="Skip the front-camera images.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing, different OUT/<seq>.")] = False,
 ) -> int:
@@ -31,12 +33,20 @@ def simulate(
     config = SimulationConfig(scans=scans, seed=seed, images=not no_images)
     console = Console(stderr=True)
     with Progress(
-        TextColumn("simulating"), BarColumn(), TextColumn("{task.completed}/{task.total} scans"),
-        TimeRemainingColumn(), console=console, transient=True,
+        TextColumn("simulating"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} scans"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
     ) as bar:
         task = bar.add_task("simulate", total=scans)
         path = simulate_sequence(
-            out, seq, config=config, force=force, progress=lambda done, _total: bar.update(task, completed=done)
+            out,
+            seq,
+            config=config,
+            force=force,
+            progress=lambda done, _total: bar.update(task, completed=done),
         )
     Console().print(f"wrote {path}")
     return 0

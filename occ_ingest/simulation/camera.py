@@ -82,10 +82,11 @@ class CameraRenderer:
         import cv2
 
         size = (self.width, self.height)
-        return (
-            cv2.resize(small_rgb, size, interpolation=cv2.INTER_NEAREST),
-            cv2.resize(small_depth, size, interpolation=cv2.INTER_NEAREST),
+        big_rgb = np.asarray(cv2.resize(small_rgb, size, interpolation=cv2.INTER_NEAREST), dtype=np.uint8)
+        big_depth = np.asarray(
+            cv2.resize(small_depth, size, interpolation=cv2.INTER_NEAREST), dtype=np.float32
         )
+        return big_rgb, big_depth
 
     def write(self, path: Path, T_world_cam: NDArray[np.floating]) -> None:
         """Render and write a PNG (8-bit RGB) atomically."""

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from occ_ingest.formats.voxels import read_voxel_labels
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
-from occ_ingest.simulation.mesh import ANOMALY, SceneMesh
+from occ_ingest.simulation.mesh import SceneMesh
 
 GROUND_TRUTH_DIR = "ground_truth"
 OCCUPANCY_DIR = "occupancy"
@@ -26,8 +26,13 @@ _TILE = 4.0
 
 
 @numba.njit(cache=True)
-def _lattice(tris: NDArray[np.float64], n1: NDArray[np.int64], n2: NDArray[np.int64], out: NDArray[np.float32],
-             owner: NDArray[np.int64]) -> int:  # pragma: no cover - compiled
+def _lattice(
+    tris: NDArray[np.float64],
+    n1: NDArray[np.int64],
+    n2: NDArray[np.int64],
+    out: NDArray[np.float32],
+    owner: NDArray[np.int64],
+) -> int:  # pragma: no cover - compiled
     count = 0
     for t in range(tris.shape[0]):
         for i in range(n1[t] + 1):
@@ -37,8 +42,10 @@ def _lattice(tris: NDArray[np.float64], n1: NDArray[np.int64], n2: NDArray[np.in
                 if a + b > 1.0 + 1e-9:
                     break
                 for c in range(3):
-                    out[count, c] = tris[t, 0, c] + a * (tris[t, 1, c] - tris[t, 0, c]) + b * (
-                        tris[t, 2, c] - tris[t, 0, c]
+                    out[count, c] = (
+                        tris[t, 0, c]
+                        + a * (tris[t, 1, c] - tris[t, 0, c])
+                        + b * (tris[t, 2, c] - tris[t, 0, c])
                     )
                 owner[count] = t
                 count += 1
@@ -55,8 +62,12 @@ def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.f
     verts = mesh.vertices.astype(np.float64)
     tris = verts[mesh.triangles.astype(np.int64)]  # (T, 3, 3)
     edge_len = np.stack(
-        [np.linalg.norm(tris[:, 2] - tris[:, 1], axis=1), np.linalg.norm(tris[:, 0] - tris[:, 2], axis=1),
-         np.linalg.norm(tris[:, 1] - tris[:, 0], axis=1)], axis=1
+        [
+            np.linalg.norm(tris[:, 2] - tris[:, 1], axis=1),
+            np.linalg.norm(tris[:, 0] - tris[:, 2], axis=1),
+            np.linalg.norm(tris[:, 1] - tris[:, 0], axis=1),
+        ],
+        axis=1,
     )
     apex = np.argmax(edge_len, axis=1)  # vertex opposite the longest edge
     order = (apex[:, None] + np.arange(3)[None, :]) % 3
@@ -71,10 +82,18 @@ def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.f
 
 
 @numba.njit(cache=True)
-def _bin_points(points: NDArray[np.float32], labels: NDArray[np.uint8], starts: NDArray[np.int64],
-                ends: NDArray[np.int64], rot: NDArray[np.float64], origin: NDArray[np.float64],
-                lo: NDArray[np.float64], voxel: float, dims: NDArray[np.int64],
-                out: NDArray[np.uint16]) -> None:  # pragma: no cover - compiled
+def _bin_points(  # noqa: PLR0917
+    points: NDArray[np.float32],
+    labels: NDArray[np.uint8],
+    starts: NDArray[np.int64],
+    ends: NDArray[np.int64],
+    rot: NDArray[np.float64],
+    origin: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    voxel: float,
+    dims: NDArray[np.int64],
+    out: NDArray[np.uint16],
+) -> None:  # pragma: no cover - compiled
     ny, nz = dims[1], dims[2]
     for r in range(starts.shape[0]):
         for k in range(starts[r], ends[r]):
@@ -92,8 +111,7 @@ def _bin_points(points: NDArray[np.float32], labels: NDArray[np.uint8], starts: 
                 continue
             flat = (ix * ny + iy) * nz + iz
             value = 2 if labels[k] == 2 else 1
-            if out[flat] < value:
-                out[flat] = value
+            out[flat] = max(out[flat], value)
 
 
 class SurfaceOccupancy:
@@ -173,8 +191,16 @@ class SurfaceOccupancy:
         if not near.any():
             return out
         _bin_points(
-            self.points, self.labels, self._starts[near], self._ends[near], pose[:3, :3], pose[:3, 3],
-            lo.astype(np.float64), float(grid.voxel_size), np.asarray(grid.dims, dtype=np.int64), out.reshape(-1),
+            self.points,
+            self.labels,
+            self._starts[near],
+            self._ends[near],
+            pose[:3, :3],
+            pose[:3, 3],
+            lo.astype(np.float64),
+            float(grid.voxel_size),
+            np.asarray(grid.dims, dtype=np.int64),
+            out.reshape(-1),
         )
         return out
 

@@ -51,7 +51,9 @@ class LidarConfig:
         if self.columns <= 0:
             raise ConfigError(f"lidar columns must be positive, got {self.columns}")
         if not 0 <= self.min_range < self.max_range:
-            raise ConfigError(f"lidar ranges must satisfy 0 <= min < max, got {self.min_range}, {self.max_range}")
+            raise ConfigError(
+                f"lidar ranges must satisfy 0 <= min < max, got {self.min_range}, {self.max_range}"
+            )
         if not 0 <= self.dropout < 1:
             raise ConfigError(f"lidar dropout must be in [0, 1), got {self.dropout}")
         if min(self.range_noise) < 0:
@@ -73,7 +75,11 @@ def beam_directions(columns: int = 1024) -> NDArray[np.float64]:
     azimuth = encoder[None, :] - azimuth_offset[:, None]
     alt = altitude[:, None]
     return np.stack(
-        [np.cos(alt) * np.cos(azimuth), np.cos(alt) * np.sin(azimuth), np.broadcast_to(np.sin(alt), azimuth.shape)],
+        [
+            np.cos(alt) * np.cos(azimuth),
+            np.cos(alt) * np.sin(azimuth),
+            np.broadcast_to(np.sin(alt), azimuth.shape),
+        ],
         axis=-1,
     )
 
@@ -121,12 +127,16 @@ class LidarSimulator:
         # Return strength relative to the detection threshold (1.0); fades over [0.7, 1.3].
         strength = albedo * (0.3 + 0.7 * cos_inc) * (cfg.detection_range / np.maximum(t, 1e-3)) ** 2
         p_detect = np.clip((strength - 0.7) / 0.6, 0.0, 1.0) * (1.0 - cfg.dropout)
-        sigma = cfg.range_noise[0] + (cfg.range_noise[1] - cfg.range_noise[0]) * np.minimum(t / cfg.max_range, 1.0)
+        sigma = cfg.range_noise[0] + (cfg.range_noise[1] - cfg.range_noise[0]) * np.minimum(
+            t / cfg.max_range, 1.0
+        )
         r = t + sigma * noise
         valid = hit & (keep_draw < p_detect) & (r >= cfg.min_range) & (r <= cfg.max_range)
         index = np.flatnonzero(valid)
         xyz = self.directions[index] * r[index, None]
-        intensity = np.clip(albedo[index] * (0.55 + 0.45 * cos_inc[index]) * (1.0 + 0.05 * refl_noise[index]), 0, 1)
+        intensity = np.clip(
+            albedo[index] * (0.55 + 0.45 * cos_inc[index]) * (1.0 + 0.05 * refl_noise[index]), 0, 1
+        )
         points = np.concatenate([xyz, intensity[:, None]], axis=1).astype(np.float32)
         rows, cols = np.divmod(index, cfg.columns)
         return Scan(points=points, triangle=tri[index], pixel=np.stack([rows, cols], 1).astype(np.int32))

@@ -32,18 +32,21 @@ class Raycaster:
         self._o3d = o3d
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
-            o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.ascontiguousarray(mesh.triangles, dtype=np.uint32)),
+            o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, dtype=np.float32)),  # type: ignore[call-overload]
+            o3d.core.Tensor(np.ascontiguousarray(mesh.triangles, dtype=np.uint32)),  # type: ignore[call-overload]
         )
 
     def cast(self, origins: NDArray[np.floating], directions: NDArray[np.floating]) -> Hits:
         """Cast rays (N, 3) origins + unit directions; returns the first hit of each."""
         rays = np.concatenate(
-            [np.broadcast_to(np.asarray(origins, dtype=np.float32), np.shape(directions)),
-             np.asarray(directions, dtype=np.float32)],
+            [
+                np.broadcast_to(np.asarray(origins, dtype=np.float32), np.shape(directions)),
+                np.asarray(directions, dtype=np.float32),
+            ],
             axis=-1,
         ).reshape(-1, 6)
-        result = self._scene.cast_rays(self._o3d.core.Tensor(np.ascontiguousarray(rays)))
+        tensor = self._o3d.core.Tensor(np.ascontiguousarray(rays))  # type: ignore[call-overload]
+        result = self._scene.cast_rays(tensor)
         t = result["t_hit"].numpy()
         triangle = result["primitive_ids"].numpy().astype(np.int64)
         invalid = triangle == int(self._scene.INVALID_ID)

@@ -87,7 +87,9 @@ def _strips(builder: m.MeshBuilder, street: Street, rng: np.random.Generator) ->
         np.full((1, len(s)), CURB_HEIGHT),
         zl,
     ]
-    seg_cls = ["terrain"] * 6 + ["sidewalk", "curb"] + ["road"] * n_road + ["curb", "sidewalk"] + ["terrain"] * 6
+    seg_cls = (
+        ["terrain"] * 6 + ["sidewalk", "curb"] + ["road"] * n_road + ["curb", "sidewalk"] + ["terrain"] * 6
+    )
     seg_refl = [0.3] * 6 + [0.28, 0.4] + [0.18] * n_road + [0.4, 0.28] + [0.3] * 6
     d_all = np.concatenate(rows_d)
     z_all = np.concatenate(rows_z)
@@ -111,7 +113,10 @@ def _strips(builder: m.MeshBuilder, street: Street, rng: np.random.Generator) ->
             dd_ = np.array([dc - 0.07, dc - 0.07, dc + 0.07, dc + 0.07])
             zz = road_height(dd_, 2 * half) + 0.01
             builder.add(
-                street.to_world(ss, dd_, zz), [[0, 2, 1], [1, 2, 3]], "lane_marking", reflectivity=0.75
+                street.to_world(ss, dd_, zz),
+                np.array([[0, 2, 1], [1, 2, 3]]),
+                "lane_marking",
+                reflectivity=0.75,
             )
 
 
@@ -128,6 +133,7 @@ def _building(
     builder: m.MeshBuilder,
     street: Street,
     rng: np.random.Generator,
+    *,
     s_mid: float,
     length: float,
     front: float,
@@ -140,15 +146,23 @@ def _building(
     refl = rng.uniform(0.3, 0.6)
     recess = 0.45 if detailed else 0.0
     base = street.placement(s_mid, side * (front + recess + depth / 2), CURB_HEIGHT - 0.3)
-    builder.add_box((length, depth, height + 0.3), base @ _translate(0, 0, (height + 0.3) / 2), "building",
-                    reflectivity=refl)
+    builder.add_box(
+        (length, depth, height + 0.3),
+        base @ _translate(0, 0, (height + 0.3) / 2),
+        "building",
+        reflectivity=refl,
+    )
     # A roof step on part of the roof.
     if rng.random() < 0.6:
         step_len = length * rng.uniform(0.3, 0.7)
         offset = rng.uniform(-1, 1) * (length - step_len) / 2
         step_h = rng.uniform(1.5, 5.0)
-        builder.add_box((step_len, depth * 0.7, step_h),
-                        base @ _translate(offset, 0, height + 0.3 + step_h / 2), "building", reflectivity=refl)
+        builder.add_box(
+            (step_len, depth * 0.7, step_h),
+            base @ _translate(offset, 0, height + 0.3 + step_h / 2),
+            "building",
+            reflectivity=refl,
+        )
     if not detailed:
         return
     face_local_y = -side * (depth / 2 + recess)  # local y of the street-side face (toward the road)
@@ -157,8 +171,12 @@ def _building(
     while x < length / 2 - 0.5:
         width = rng.uniform(0.4, 0.9)
         centre = min(x + width / 2, length / 2 - width / 2)
-        builder.add_box((width, recess, height), base @ _translate(centre, face_local_y + side * recess / 2,
-                                                                   0.3 + height / 2), "building", reflectivity=refl)
+        builder.add_box(
+            (width, recess, height),
+            base @ _translate(centre, face_local_y + side * recess / 2, 0.3 + height / 2),
+            "building",
+            reflectivity=refl,
+        )
         bay = rng.uniform(2.0, 5.0)
         bay_start, bay_end = centre + width / 2, min(centre + width / 2 + bay, length / 2)
         if bay_end - bay_start > 1.0:
@@ -168,19 +186,30 @@ def _building(
             plinth_h = rng.uniform(0.4, 1.0)
             for a, b in ((bay_start, door_at), (door_at + door, bay_end)):
                 if b - a > 0.2:
-                    builder.add_box((b - a, recess * 0.6, plinth_h),
-                                    base @ _translate((a + b) / 2, face_local_y + side * recess * 0.3,
-                                                      0.3 + plinth_h / 2), "building", reflectivity=refl * 0.8)
+                    builder.add_box(
+                        (b - a, recess * 0.6, plinth_h),
+                        base
+                        @ _translate((a + b) / 2, face_local_y + side * recess * 0.3, 0.3 + plinth_h / 2),
+                        "building",
+                        reflectivity=refl * 0.8,
+                    )
             # Balconies on upper floors of some bays.
             if rng.random() < 0.35 and height > 6:
                 for floor in np.arange(3.3, height - 1.5, 3.0):
-                    builder.add_box((bay_end - bay_start - 0.4, 1.2, 0.15),
-                                    base @ _translate((bay_start + bay_end) / 2, face_local_y - side * 0.6,
-                                                      0.3 + floor), "building", reflectivity=0.35)
+                    builder.add_box(
+                        (bay_end - bay_start - 0.4, 1.2, 0.15),
+                        base @ _translate((bay_start + bay_end) / 2, face_local_y - side * 0.6, 0.3 + floor),
+                        "building",
+                        reflectivity=0.35,
+                    )
         x = centre + width / 2 + bay
     # Cornice.
-    builder.add_box((length + 0.4, 0.5, 0.4), base @ _translate(0, face_local_y - side * 0.2, 0.3 + height - 0.2),
-                    "building", reflectivity=refl)
+    builder.add_box(
+        (length + 0.4, 0.5, 0.4),
+        base @ _translate(0, face_local_y - side * 0.2, 0.3 + height - 0.2),
+        "building",
+        reflectivity=refl,
+    )
 
 
 def _translate(x: float, y: float, z: float) -> NDArray[np.float64]:
@@ -205,11 +234,26 @@ def _buildings(builder: m.MeshBuilder, street: Street, rng: np.random.Generator)
             if s1 - s > 4:
                 setback = rng.uniform(0.0, 3.0) if rng.random() < 0.5 else 0.0
                 front = _facade_front(street, s, s1, side) + setback
-                _building(builder, street, rng, (s + s1) / 2, s1 - s, front, side, detailed=True)
+                _building(
+                    builder,
+                    street,
+                    rng,
+                    s_mid=(s + s1) / 2,
+                    length=s1 - s,
+                    front=front,
+                    side=side,
+                    detailed=True,
+                )
             gap = 0.0 if rng.random() < 0.45 else rng.uniform(2.0, 9.0)
             if gap > 3.0:  # alley or yard: a fence or a hedge along the street
-                _fence(builder, street, rng, s1 + 0.3, s1 + gap - 0.3,
-                       side * (_facade_front(street, s1, s1 + gap, side) + 0.3))
+                _fence(
+                    builder,
+                    street,
+                    rng,
+                    s0=s1 + 0.3,
+                    s1=s1 + gap - 0.3,
+                    d=side * (_facade_front(street, s1, s1 + gap, side) + 0.3),
+                )
             s = s1 + gap
         # Back row: blocks far behind, so that the horizon is closed (as in a city).
         s = rng.uniform(0, 10)
@@ -217,12 +261,22 @@ def _buildings(builder: m.MeshBuilder, street: Street, rng: np.random.Generator)
             length = rng.uniform(12.0, 30.0)
             s1 = min(s + length, street.length - 1)
             front = rng.uniform(26.0, 32.0) + _facade_front(street, s, s1, side) - 8.0
-            _building(builder, street, rng, (s + s1) / 2, s1 - s, front, side, detailed=False)
+            _building(
+                builder,
+                street,
+                rng,
+                s_mid=(s + s1) / 2,
+                length=s1 - s,
+                front=front,
+                side=side,
+                detailed=False,
+            )
             s = s1 + rng.uniform(1.0, 8.0)
 
 
-def _fence(builder: m.MeshBuilder, street: Street, rng: np.random.Generator, s0: float, s1: float,
-           d: float) -> None:
+def _fence(
+    builder: m.MeshBuilder, street: Street, rng: np.random.Generator, *, s0: float, s1: float, d: float
+) -> None:
     if s1 - s0 < 1.0:
         return
     if rng.random() < 0.4:  # hedge
@@ -232,10 +286,16 @@ def _fence(builder: m.MeshBuilder, street: Street, rng: np.random.Generator, s0:
         return
     h = rng.uniform(1.0, 1.8)
     for sp in np.arange(s0, s1 + 1e-6, 2.0):
-        builder.add_box((0.08, 0.08, h), street.placement(sp, d, CURB_HEIGHT + h / 2), "fence", reflectivity=0.4)
+        builder.add_box(
+            (0.08, 0.08, h), street.placement(sp, d, CURB_HEIGHT + h / 2), "fence", reflectivity=0.4
+        )
     for z in (0.3, h - 0.1):
-        builder.add_box((s1 - s0, 0.04, 0.08), street.placement((s0 + s1) / 2, d, CURB_HEIGHT + z), "fence",
-                        reflectivity=0.4)
+        builder.add_box(
+            (s1 - s0, 0.04, 0.08),
+            street.placement((s0 + s1) / 2, d, CURB_HEIGHT + z),
+            "fence",
+            reflectivity=0.4,
+        )
 
 
 def _street_furniture(builder: m.MeshBuilder, street: Street, rng: np.random.Generator) -> None:
@@ -247,10 +307,15 @@ def _street_furniture(builder: m.MeshBuilder, street: Street, rng: np.random.Gen
             half = float(np.interp(s, street.s, street.width)) / 2
             d = side * (half + 0.5)
             h = rng.uniform(6.0, 8.0)
-            builder.add_mesh(m.cylinder(0.09, h), street.placement(s, d, CURB_HEIGHT + h / 2), "pole",
-                             reflectivity=0.5)
-            builder.add_box((0.15, 1.6, 0.12), street.placement(s, d - side * 0.8, CURB_HEIGHT + h), "pole",
-                            reflectivity=0.5)
+            builder.add_mesh(
+                m.cylinder(0.09, h), street.placement(s, d, CURB_HEIGHT + h / 2), "pole", reflectivity=0.5
+            )
+            builder.add_box(
+                (0.15, 1.6, 0.12),
+                street.placement(s, d - side * 0.8, CURB_HEIGHT + h),
+                "pole",
+                reflectivity=0.5,
+            )
             s += rng.uniform(17.0, 33.0)
         # Trees (some stretches), signs, bins, bollards.
         s = rng.uniform(0, 10)
@@ -261,27 +326,46 @@ def _street_furniture(builder: m.MeshBuilder, street: Street, rng: np.random.Gen
             if kind == "tree" and sw > 2.2:
                 d = side * (half + rng.uniform(1.0, 1.5))
                 trunk_h = rng.uniform(2.0, 3.5)
-                builder.add_mesh(m.cylinder(rng.uniform(0.12, 0.25), trunk_h),
-                                 street.placement(s, d, CURB_HEIGHT + trunk_h / 2), "trunk", reflectivity=0.3)
+                builder.add_mesh(
+                    m.cylinder(rng.uniform(0.12, 0.25), trunk_h),
+                    street.placement(s, d, CURB_HEIGHT + trunk_h / 2),
+                    "trunk",
+                    reflectivity=0.3,
+                )
                 radius = rng.uniform(1.3, 2.6)
-                builder.add_mesh(m.jittered_sphere(rng, radius),
-                                 street.placement(s, d, CURB_HEIGHT + trunk_h + radius * 0.8, rng.uniform(0, 6)),
-                                 "vegetation", reflectivity=0.55)
+                builder.add_mesh(
+                    m.jittered_sphere(rng, radius),
+                    street.placement(s, d, CURB_HEIGHT + trunk_h + radius * 0.8, rng.uniform(0, 6)),
+                    "vegetation",
+                    reflectivity=0.55,
+                )
             elif kind == "sign":
                 d = side * (half + 0.35)
-                builder.add_mesh(m.cylinder(0.04, 2.6), street.placement(s, d, CURB_HEIGHT + 1.3), "pole",
-                                 reflectivity=0.5)
-                builder.add_box((0.05, 0.7, 0.7), street.placement(s, d, CURB_HEIGHT + 2.4, rng.uniform(-0.3, 0.3)),
-                                "sign", reflectivity=0.9)
+                builder.add_mesh(
+                    m.cylinder(0.04, 2.6), street.placement(s, d, CURB_HEIGHT + 1.3), "pole", reflectivity=0.5
+                )
+                builder.add_box(
+                    (0.05, 0.7, 0.7),
+                    street.placement(s, d, CURB_HEIGHT + 2.4, rng.uniform(-0.3, 0.3)),
+                    "sign",
+                    reflectivity=0.9,
+                )
             elif kind == "bin":
                 d = side * (half + rng.uniform(0.5, sw - 0.4))
-                builder.add_mesh(m.cylinder(0.3, 1.0), street.placement(s, d, CURB_HEIGHT + 0.5), "fence",
-                                 reflectivity=0.25)
+                builder.add_mesh(
+                    m.cylinder(0.3, 1.0),
+                    street.placement(s, d, CURB_HEIGHT + 0.5),
+                    "fence",
+                    reflectivity=0.25,
+                )
             elif kind == "bollards":
                 for k in range(int(rng.integers(2, 6))):
-                    builder.add_mesh(m.cylinder(0.08, 0.9, 8),
-                                     street.placement(s + 1.5 * k, side * (half + 0.3), CURB_HEIGHT + 0.45),
-                                     "pole", reflectivity=0.6)
+                    builder.add_mesh(
+                        m.cylinder(0.08, 0.9, 8),
+                        street.placement(s + 1.5 * k, side * (half + 0.3), CURB_HEIGHT + 0.45),
+                        "pole",
+                        reflectivity=0.6,
+                    )
             s += rng.uniform(5.0, 14.0)
 
 
@@ -303,17 +387,30 @@ def _parked_cars(builder: m.MeshBuilder, street: Street, rng: np.random.Generato
             place = street.placement(s, d, 0.0, yaw)
             refl = rng.uniform(0.1, 0.7)
             if van:
-                builder.add_box((length + 0.6, width + 0.1, 1.9), place @ _translate(0, 0, 0.3 + 0.95), "car",
-                                reflectivity=refl)
+                builder.add_box(
+                    (length + 0.6, width + 0.1, 1.9),
+                    place @ _translate(0, 0, 0.3 + 0.95),
+                    "car",
+                    reflectivity=refl,
+                )
             else:
-                builder.add_box((length, width, 0.75), place @ _translate(0, 0, 0.3 + 0.375), "car",
-                                reflectivity=refl)
-                builder.add_box((length * 0.55, width * 0.9, 0.55),
-                                place @ _translate(-0.1 * length, 0, 1.05 + 0.27), "car", reflectivity=0.15)
+                builder.add_box(
+                    (length, width, 0.75), place @ _translate(0, 0, 0.3 + 0.375), "car", reflectivity=refl
+                )
+                builder.add_box(
+                    (length * 0.55, width * 0.9, 0.55),
+                    place @ _translate(-0.1 * length, 0, 1.05 + 0.27),
+                    "car",
+                    reflectivity=0.15,
+                )
             for wx in (-0.33 * length, 0.33 * length):
                 for wy in (-width / 2 + 0.1, width / 2 - 0.1):
-                    builder.add_mesh(m.cylinder(0.32, 0.22, 10), place @ _translate(wx, wy, 0.32) @ _rot_x(np.pi / 2),
-                                     "car", reflectivity=0.05)
+                    builder.add_mesh(
+                        m.cylinder(0.32, 0.22, 10),
+                        place @ _translate(wx, wy, 0.32) @ _rot_x(np.pi / 2),
+                        "car",
+                        reflectivity=0.05,
+                    )
             s += length + rng.uniform(0.8, 6.0)
 
 
@@ -374,7 +471,15 @@ def _anomalies(
         refl = float(rng.uniform(0.15, 0.8))
         for part, local in parts:
             builder.add_mesh(part, place @ local, "anomaly", reflectivity=refl, label=m.ANOMALY)
-        out.append(Anomaly(shape=shape, center=tuple(float(v) for v in place[:3, 3]), size=size, s=s, d=float(d)))
+        out.append(
+            Anomaly(
+                shape=shape,
+                center=(float(place[0, 3]), float(place[1, 3]), float(place[2, 3])),
+                size=size,
+                s=s,
+                d=float(d),
+            )
+        )
     return tuple(out)
 
 

@@ -159,7 +159,9 @@ def _ensure_root_camera_config(out_root: Path, seq_dir: Path) -> None:
             atomic.write_bytes(root_cfg / name, (seq_dir / CAMERA_CONFIG_DIR / name).read_bytes())
 
 
-def kitti_camera_poses(T_lidar: NDArray[np.floating], T_cam_lidar: NDArray[np.floating]) -> NDArray[np.float64]:
+def kitti_camera_poses(
+    T_lidar: NDArray[np.floating], T_cam_lidar: NDArray[np.floating]
+) -> NDArray[np.float64]:
     """KITTI camera-convention poses P_k = Tr T_k Tr^-1 of LiDAR poses T_k (N, 4, 4)."""
     tr = np.asarray(T_cam_lidar, dtype=np.float64)
     return np.einsum("ij,njk,kl->nil", tr, np.asarray(T_lidar, dtype=np.float64), np.linalg.inv(tr))
@@ -190,7 +192,9 @@ def _simulate_into(
     poses_lidar = np.linalg.inv(T_world_lidar[0]) @ T_world_lidar
     lidar = LidarSimulator(scene.mesh, cfg.lidar)
     occupancy = (
-        groundtruth.SurfaceOccupancy(scene.mesh, T_world_lidar, spacing=cfg.gt_spacing) if cfg.ground_truth else None
+        groundtruth.SurfaceOccupancy(scene.mesh, T_world_lidar, spacing=cfg.gt_spacing)
+        if cfg.ground_truth
+        else None
     )
     renderer = None
     if cfg.images:
@@ -199,7 +203,7 @@ def _simulate_into(
         renderer = CameraRenderer(lidar.raycaster, scene.mesh, stu_camera.camera, cfg.image_scale)
         T_lidar_cam = np.linalg.inv(np.asarray(stu_camera.T_cam_lidar, dtype=np.float64))
 
-    stats = {"points": [], "anomaly_points": [], "labelled_points": []}
+    stats: dict[str, list[int]] = {"points": [], "anomaly_points": [], "labelled_points": []}
     for k in range(cfg.scans):
         scan_rng = np.random.default_rng([cfg.seed, k])
         scan = lidar.scan(T_world_lidar[k], scan_rng)
@@ -224,8 +228,14 @@ def _simulate_into(
     gt_dir = seq_dir / groundtruth.GROUND_TRUTH_DIR
     write_poses(gt_dir / groundtruth.POSES_LIDAR, poses_lidar)
     anomalies = [
-        {"shape": a.shape, "size_m": round(a.size, 4), "center_world": [round(v, 4) for v in a.center],
-         "center_scan0": [round(float(v), 4) for v in (np.linalg.inv(T_world_lidar[0]) @ [*a.center, 1.0])[:3]]}
+        {
+            "shape": a.shape,
+            "size_m": round(a.size, 4),
+            "center_world": [round(v, 4) for v in a.center],
+            "center_scan0": [
+                round(float(v), 4) for v in (np.linalg.inv(T_world_lidar[0]) @ [*a.center, 1.0])[:3]
+            ],
+        }
         for a in scene.anomalies
     ]
     atomic.write_text(gt_dir / "anomalies.json", json.dumps(anomalies, indent=2) + "\n")
@@ -274,11 +284,13 @@ def default_cache_dir() -> Path:
 
 
 def sample_config(seq: str = "1") -> SimulationConfig:
-    """Config of the built-in sample ``seq``: the defaults, seed 0 for sequence 1, else a seed from the name."""
+    """Config of the built-in sample ``seq``: defaults, seed 0 for sequence 1, else a seed from the name."""
     return SimulationConfig(seed=0 if str(seq) == "1" else zlib.crc32(str(seq).encode()) % 100000)
 
 
-def sample_is_ready(seq: str = "1", cache_dir: Path | None = None, config: SimulationConfig | None = None) -> bool:
+def sample_is_ready(
+    seq: str = "1", cache_dir: Path | None = None, config: SimulationConfig | None = None
+) -> bool:
     """True when :func:`ensure_sample` would reuse an existing sample (no simulation needed)."""
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     manifest = read_manifest(root / str(seq) / "manifest.json")

@@ -53,7 +53,7 @@ class Street:
     def to_world(
         self, s: NDArray[np.floating], d: NDArray[np.floating], z: NDArray[np.floating]
     ) -> NDArray[np.float64]:
-        """World points (N, 3) of street coordinates: arclength s, lateral d (left +), height z above grade."""
+        """World points (N, 3) of street coordinates: arclength s, lateral d (left +), z above grade."""
         s, d, z = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (s, d, z)))
         pos, psi = self.frame(s.reshape(-1))
         normal = np.stack([-np.sin(psi), np.cos(psi)], axis=1)
@@ -85,7 +85,9 @@ class Street:
         return self._interp(np.gradient(np.unwrap(self.heading), self.s), s)
 
 
-def _smooth_noise(rng: np.random.Generator, s: NDArray[np.float64], scale: float, terms: int = 3) -> NDArray:
+def _smooth_noise(
+    rng: np.random.Generator, s: NDArray[np.float64], scale: float, terms: int = 3
+) -> NDArray[np.float64]:
     """Sum of random sinusoids with wavelengths around ``scale`` metres, amplitude about 1."""
     out = np.zeros_like(s)
     for _ in range(terms):
@@ -117,8 +119,7 @@ def make_street(
     xy = np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (step[1:] + step[:-1]) * ds, axis=0)])
     grade = 0.6 * _smooth_noise(rng, s, 220.0)
     grade -= np.interp(curve_start, s, grade)
-    width = 11.5 + 2.2 * _smooth_noise(rng, s, 90.0, terms=2)
-    width = np.clip(width, 9.0, 14.0)
+    width = np.clip(11.5 + 2.2 * _smooth_noise(rng, s, 90.0, terms=2), 9.0, 14.0)
     sidewalk = np.stack(
         [np.clip(3.0 + 0.9 * _smooth_noise(rng, s, 60.0), 1.8, 4.5) for _ in range(2)], axis=1
     )

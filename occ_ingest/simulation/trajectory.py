@@ -15,7 +15,9 @@ from occ_ingest.simulation.scene import LANE_OFFSET, road_height
 from occ_ingest.simulation.street import Street
 
 
-def speed_profile(rng: np.random.Generator, n: int, dt: float, v_min: float = 5.0, v_max: float = 15.0) -> NDArray:
+def speed_profile(
+    rng: np.random.Generator, n: int, dt: float, v_min: float = 5.0, v_max: float = 15.0
+) -> NDArray:
     """Speeds (n,) in m/s: starts near ``v_min``, varies smoothly within [v_min, v_max]."""
     t = np.arange(n) * dt
     target = rng.uniform(v_min + 3.0, v_max)
@@ -113,7 +115,9 @@ def drift(
             error = np.linalg.inv(rel_gt) @ rel_est
             t_err.append(float(np.linalg.norm(error[:3, 3])) / length)
             r_err.append(float(np.degrees(_rotation_angle(error))) / length)
-    final = float(np.linalg.norm((np.linalg.inv(est[0]) @ est[-1])[:3, 3] - (np.linalg.inv(gt[0]) @ gt[-1])[:3, 3]))
+    final = float(
+        np.linalg.norm((np.linalg.inv(est[0]) @ est[-1])[:3, 3] - (np.linalg.inv(gt[0]) @ gt[-1])[:3, 3])
+    )
     return DriftReport(
         translation=float(np.mean(t_err)) if t_err else float("nan"),
         rotation_deg_per_m=float(np.mean(r_err)) if r_err else float("nan"),

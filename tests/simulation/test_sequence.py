@@ -54,7 +54,9 @@ def test_same_seed_gives_byte_identical_files(tmp_path: Path) -> None:
     a = simulate_sequence(tmp_path / "a", "1", config=config)
     b = simulate_sequence(tmp_path / "b", "1", config=config)
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file() and p.name != "manifest.json")
-    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file() and p.name != "manifest.json")
+    assert files == sorted(
+        p.relative_to(b) for p in b.rglob("*") if p.is_file() and p.name != "manifest.json"
+    )
     for rel in files:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     other = simulate_sequence(tmp_path / "c", "1", config=SimulationConfig(scans=2, seed=6, images=False))
@@ -131,7 +133,7 @@ def test_images_line_up_with_the_lidar(short_sequence: Path) -> None:
     ok = np.all((uv >= 0) & (uv < [stu.camera.width, stu.camera.height]), axis=1)
     assert ok.sum() > 5000
     sky = np.array([235, 206, 178])  # BGR of the sky colour
-    pix = np.round(uv[ok]).astype(int)
+    pix = np.clip(np.round(uv[ok]).astype(int), 0, [stu.camera.width - 1, stu.camera.height - 1])
     colours = image[pix[:, 1], pix[:, 0]].astype(int)
     # Projected LiDAR returns land on rendered geometry, not on sky (allowing edge pixels).
     assert (np.abs(colours - sky).sum(axis=1) > 10).mean() > 0.9
@@ -175,7 +177,7 @@ def test_ensure_sample_simulates_once(tmp_path: Path, monkeypatch: pytest.Monkey
 
 
 def test_cli_simulate(tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
-    code, out, err = run_cli("simulate", "--out", tmp_path, "--scans", 2, "--no-images")
+    code, _out, err = run_cli("simulate", "--out", tmp_path, "--scans", 2, "--no-images")
     assert code == 0, err
     assert (tmp_path / "1/velodyne/000001.bin").exists()
     code, _, err = run_cli("simulate", "--out", tmp_path, "--scans", 2, "--seed", 4, "--no-images")
