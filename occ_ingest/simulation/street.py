@@ -110,8 +110,8 @@ def make_street(
     for index, centre in enumerate(centres):
         radius = rng.uniform(60.0, 140.0)
         sign = 1.0 if index % 2 == 0 else -1.0  # alternate left and right bends
-        width = rng.uniform(12.0, 25.0)
-        kappa += sign / radius * np.exp(-0.5 * ((s - centre) / width) ** 2)
+        spread = rng.uniform(12.0, 25.0)
+        kappa += sign / radius * np.exp(-0.5 * ((s - centre) / spread) ** 2)
     kappa = np.clip(kappa, -1 / 60.0, 1 / 60.0)
     heading = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
     heading += rng.uniform(-np.pi, np.pi)
