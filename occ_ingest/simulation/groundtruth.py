@@ -1,0 +1,215 @@
+"""Ground-truth surface occupancy of the scene in the SemanticKITTI grid of each scan's LiDAR frame.
+
+A voxel is occupied when a scene surface passes through it. The surfaces are sampled once on a
+regular lattice per triangle (``spacing`` metres, default 0.07 = a third of a voxel), the samples
+near the trajectory are kept, and per scan they are moved into the LiDAR frame and binned.
+Values: 0 empty, 1 inlier surface, 2 anomaly surface (anomaly wins in a shared voxel).
+A surface that only clips a voxel corner by less than about the spacing can be missed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from occ_ingest.formats.voxels import read_voxel_labels
+from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
+from occ_ingest.simulation.mesh import SceneMesh
+
+GROUND_TRUTH_DIR = "ground_truth"
+OCCUPANCY_DIR = "occupancy"
+POSES_LIDAR = "poses_lidar.txt"
+_TILE = 4.0
+
+
+@numba.njit(cache=True)
+def _lattice(
+    tris: NDArray[np.float64],
+    n1: NDArray[np.int64],
+    n2: NDArray[np.int64],
+    out: NDArray[np.float32],
+    owner: NDArray[np.int64],
+) -> int:  # pragma: no cover - compiled
+    count = 0
+    for t in range(tris.shape[0]):
+        for i in range(n1[t] + 1):
+            a = i / n1[t]
+            for j in range(n2[t] + 1):
+                b = j / n2[t]
+                if a + b > 1.0 + 1e-9:
+                    break
+                for c in range(3):
+                    out[count, c] = (
+                        tris[t, 0, c]
+                        + a * (tris[t, 1, c] - tris[t, 0, c])
+                        + b * (tris[t, 2, c] - tris[t, 0, c])
+                    )
+                owner[count] = t
+                count += 1
+    return count
+
+
+def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+    """Lattice samples of every triangle: points (N, 3) float32 (world) and their labels (N,) uint8.
+
+    Each triangle is sampled as v0 + a*e1 + b*e2 (a + b <= 1) with steps of at most ``spacing``
+    along both edges from v0, the vertex opposite the longest edge (so the lattice cells are not
+    slivers). Deterministic.
+    """
+    verts = mesh.vertices.astype(np.float64)
+    tris = verts[mesh.triangles.astype(np.int64)]  # (T, 3, 3)
+    edge_len = np.stack(
+        [
+            np.linalg.norm(tris[:, 2] - tris[:, 1], axis=1),
+            np.linalg.norm(tris[:, 0] - tris[:, 2], axis=1),
+            np.linalg.norm(tris[:, 1] - tris[:, 0], axis=1),
+        ],
+        axis=1,
+    )
+    apex = np.argmax(edge_len, axis=1)  # vertex opposite the longest edge
+    order = (apex[:, None] + np.arange(3)[None, :]) % 3
+    tris = np.ascontiguousarray(np.take_along_axis(tris, order[:, :, None], axis=1))
+    n1 = np.maximum(1, np.ceil(np.linalg.norm(tris[:, 1] - tris[:, 0], axis=1) / spacing)).astype(np.int64)
+    n2 = np.maximum(1, np.ceil(np.linalg.norm(tris[:, 2] - tris[:, 0], axis=1) / spacing)).astype(np.int64)
+    capacity = int(np.sum((n1 + 1) * (n2 + 1)))
+    out = np.empty((capacity, 3), dtype=np.float32)
+    owner = np.empty(capacity, dtype=np.int64)
+    count = _lattice(tris, n1, n2, out, owner)
+    return out[:count].copy(), mesh.triangle_label[owner[:count]]
+
+
+@numba.njit(cache=True)
+def _bin_points(  # noqa: PLR0917
+    points: NDArray[np.float32],
+    labels: NDArray[np.uint8],
+    starts: NDArray[np.int64],
+    ends: NDArray[np.int64],
+    rot: NDArray[np.float64],
+    origin: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    voxel: float,
+    dims: NDArray[np.int64],
+    out: NDArray[np.uint16],
+) -> None:  # pragma: no cover - compiled
+    ny, nz = dims[1], dims[2]
+    for r in range(starts.shape[0]):
+        for k in range(starts[r], ends[r]):
+            dx = points[k, 0] - origin[0]
+            dy = points[k, 1] - origin[1]
+            dz = points[k, 2] - origin[2]
+            ix = int(np.floor((rot[0, 0] * dx + rot[1, 0] * dy + rot[2, 0] * dz - lo[0]) / voxel))
+            if ix < 0 or ix >= dims[0]:
+                continue
+            iy = int(np.floor((rot[0, 1] * dx + rot[1, 1] * dy + rot[2, 1] * dz - lo[1]) / voxel))
+            if iy < 0 or iy >= ny:
+                continue
+            iz = int(np.floor((rot[0, 2] * dx + rot[1, 2] * dy + rot[2, 2] * dz - lo[2]) / voxel))
+            if iz < 0 or iz >= nz:
+                continue
+            flat = (ix * ny + iy) * nz + iz
+            value = 2 if labels[k] == 2 else 1
+            out[flat] = max(out[flat], value)
+
+
+class SurfaceOccupancy:
+    """Surface samples of a scene near a trajectory, tiled in world xy, for fast per-scan grids."""
+
+    def __init__(
+        self,
+        mesh: SceneMesh,
+        sensor_poses: NDArray[np.floating],
+        grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+        spacing: float = 0.07,
+    ) -> None:
+        """Sample the parts of ``mesh`` that can fall in the grid of any of the (N, 4, 4) poses.
+
+        Large triangles are first split to edges of at most 2 m (trimesh), so that the parts far
+        from the trajectory or above/below the grid's height range can be skipped.
+        """
+        import trimesh
+        from scipy.spatial import cKDTree
+
+        self.grid = grid
+        poses = np.asarray(sensor_poses, dtype=np.float64)
+        verts, faces, source = trimesh.remesh.subdivide_to_size(
+            mesh.vertices.astype(np.float64), mesh.triangles.astype(np.int64), max_edge=2.0, return_index=True
+        )
+        tri = verts[faces]
+        lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
+        reach = float(np.hypot(max(abs(lo[0]), abs(hi[0])), max(abs(lo[1]), abs(hi[1])))) + 2.0
+        dist, nearest = cKDTree(poses[:, :2, 3]).query(tri.mean(axis=1)[:, :2])
+        z_sensor = poses[nearest, 2, 3]
+        keep = (
+            (dist <= reach)
+            & (tri[:, :, 2].min(axis=1) <= z_sensor + hi[2] + 1.5)
+            & (tri[:, :, 2].max(axis=1) >= z_sensor + lo[2] - 1.5)
+        )
+        sub = SceneMesh(
+            vertices=verts.astype(np.float32),
+            triangles=faces[keep].astype(np.uint32),
+            triangle_class=mesh.triangle_class[source[keep]],
+            triangle_label=mesh.triangle_label[source[keep]],
+            triangle_reflectivity=mesh.triangle_reflectivity[source[keep]],
+        )
+        points, labels = sample_surface(sub, spacing)
+        tiles = np.floor(points[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32)
+        self._t0 = tiles.min(axis=0) if len(tiles) else np.zeros(2, np.int32)
+        tiles -= self._t0
+        self._ny = int(tiles[:, 1].max()) + 1 if len(tiles) else 1
+        key = tiles[:, 0] * self._ny + tiles[:, 1]
+        n_tiles = int(key.max()) + 1 if len(key) else 0
+        # Stable radix sort when the keys fit 16 bits (the usual case), else a stable merge sort.
+        order = np.argsort(key.astype(np.uint16) if n_tiles <= 0xFFFF else key, kind="stable")
+        self.points = points[order]
+        self.labels = labels[order]
+        counts = np.bincount(key, minlength=n_tiles)
+        occupied = np.flatnonzero(counts)
+        ends = np.cumsum(counts)
+        self._starts = (ends - counts)[occupied].astype(np.int64)
+        self._ends = ends[occupied].astype(np.int64)
+        tx, ty = np.divmod(occupied, self._ny)
+        self._tile_centres = (np.stack([tx, ty], 1) + self._t0 + 0.5) * _TILE
+
+    @property
+    def num_samples(self) -> int:
+        """Number of kept surface samples."""
+        return len(self.points)
+
+    def occupancy(self, T_world_lidar: NDArray[np.floating]) -> NDArray[np.uint16]:
+        """uint16 (X, Y, Z) grid in the LiDAR frame of the 4x4 pose: 0 empty, 1 inlier, 2 anomaly."""
+        pose = np.asarray(T_world_lidar, dtype=np.float64)
+        grid = self.grid
+        # Tiles whose centre lies within the grid's footprint grown by half a tile diagonal.
+        rel = (self._tile_centres - pose[:2, 3]) @ pose[:2, :2]
+        margin = _TILE * 0.75
+        lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
+        near = np.all((rel >= lo[:2] - margin) & (rel <= hi[:2] + margin), axis=1)
+        out = np.zeros(grid.dims, dtype=np.uint16)
+        if not near.any():
+            return out
+        _bin_points(
+            self.points,
+            self.labels,
+            self._starts[near],
+            self._ends[near],
+            pose[:3, :3],
+            pose[:3, 3],
+            lo.astype(np.float64),
+            float(grid.voxel_size),
+            np.asarray(grid.dims, dtype=np.int64),
+            out.reshape(-1),
+        )
+        return out
+
+
+def occupancy_path(seq_dir: Path, frame: int) -> Path:
+    """``<seq>/ground_truth/occupancy/NNNNNN.label``."""
+    return Path(seq_dir) / GROUND_TRUTH_DIR / OCCUPANCY_DIR / f"{frame:06d}.label"
+
+
+def read_ground_truth_occupancy(seq_dir: Path, frame: int) -> NDArray[np.uint16]:
+    """Ground-truth occupancy of scan ``frame``: uint16 (256, 256, 32), 0 empty, 1 inlier, 2 anomaly."""
+    return read_voxel_labels(occupancy_path(seq_dir, frame))
