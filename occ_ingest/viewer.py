@@ -1,0 +1,731 @@
+"""Rerun logging for inspection: the only module that imports ``rerun`` (rerun-sdk 0.41).
+
+Entity tree (``T_a_b`` maps frame b into frame a, metres):
+
+- ``world``: static ViewCoordinates (z up for a LiDAR world, RDF when the world is a camera frame)
+  and the label map's AnnotationContext (class ids -> names, colours); ``world/trajectory``: static
+  LineStrips3D of the ego positions.
+- ``world/ego``: Transform3D per frame, T_world_lidar (the world is the LiDAR frame of the first
+  scan); ``world/ego/lidar``: static axes (the LiDAR sensor of the rig);
+  ``world/ego/lidar/points``: the scan, Points3D with class ids.
+- ``world/ego/voxels/{semantic,anomaly,invalid,occluded}``: occupied voxels by class (Points3D of
+  voxel-sized radii, or VoxelGridMap cubes), anomaly voxels again as bright Boxes3D, and the
+  invalid / occluded masks (their surface by default) as separate toggleable entities.
+- ``world/ego/cam`` (and ``world/ego/cam_right``): static Transform3D (camera from LiDAR) and
+  Pinhole; ``.../image`` the encoded image, ``.../projected`` voxels or points projected into it
+  (Points2D with class ids), ``.../depth`` a DepthImage.
+- ``metrics/<name>``: per-frame Scalars (occupied, anomaly, invalid, occluded, points).
+
+Timelines: ``frame`` (sequence: the frame number of the file names) and ``time`` (seconds from
+times.txt: a duration, or a timestamp when the values look like Unix epoch seconds).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import uuid
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from numpy.typing import NDArray
+
+from calib.kitti import KittiCalib
+from occ_ingest import imagecodec
+from occ_ingest.errors import ConfigError, DependencyError, FormatError, OutputExistsError
+from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
+from occ_ingest.labelmap import EMPTY_LABEL, IGNORE_LABEL, LabelMap
+from occ_ingest.view_geometry import (
+    lidar_poses_from_kitti,
+    mask_surface,
+    project_points,
+    split_projection,
+    voxel_set,
+)
+
+WORLD = "world"
+TRAJECTORY = "world/trajectory"
+EGO = "world/ego"
+LIDAR = "world/ego/lidar"
+SCAN = "world/ego/lidar/points"
+VOXELS = "world/ego/voxels"
+CAM = "world/ego/cam"
+CAM_RIGHT = "world/ego/cam_right"
+METRICS = "metrics"
+DESCRIPTION = "description"
+
+VOXEL_STYLES = ("points", "cubes")
+MASK_STYLES = ("surface", "all", "off")
+INVALID_COLOR = (150, 90, 220)
+OCCLUDED_COLOR = (60, 140, 170)
+ANOMALY_BOX_COLOR = (255, 40, 40)
+UNIX_EPOCH_THRESHOLD_S = 1e8
+"""times.txt values above this (1973) are taken as Unix timestamps, below as durations."""
+
+
+def display_colors(label_map: LabelMap) -> dict[int, tuple[int, int, int]]:
+    """Class id -> RGB for display: the map's colours, with near-black lifted so it shows on black."""
+    colors = label_map.class_colors_rgb()
+    out = {}
+    for cls, rgb in colors.items():
+        out[cls] = (110, 110, 110) if max(rgb) < 40 else rgb
+    out[IGNORE_LABEL] = (165, 165, 165)
+    return out
+
+
+def annotation_context(label_map: LabelMap) -> rr.AnnotationContext:
+    """AnnotationContext of a label map: one (id, name, colour) per class, 255 'ignored' included."""
+    names = label_map.class_names()
+    colors = display_colors(label_map)
+    ids = sorted(set(names) | set(colors))
+    return rr.AnnotationContext([(i, names.get(i, f"class {i}"), colors.get(i, (128, 128, 128))) for i in ids])
+
+
+def new_recording(app_id: str = "occ_ingest") -> rr.RecordingStream:
+    """A fresh RecordingStream (no global state), without wall-clock log time (reproducible files)."""
+    rec = rr.RecordingStream(app_id, recording_id=uuid.uuid4())
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    return rec
+
+
+def set_frame_time(rec: rr.RecordingStream, frame_index: int, time_s: float | None = None) -> None:
+    """Stamp following logs with ``frame`` = frame_index and, when known, ``time`` (seconds)."""
+    rec.set_time("frame", sequence=int(frame_index))
+    if time_s is not None and np.isfinite(time_s):
+        if time_s > UNIX_EPOCH_THRESHOLD_S:
+            rec.set_time("time", timestamp=float(time_s))
+        else:
+            rec.set_time("time", duration=float(time_s))
+
+
+def log_world(rec: rr.RecordingStream, *, z_up: bool = True) -> None:
+    """Static world axes: RIGHT_HAND_Z_UP (LiDAR world) or RDF (a camera frame used as world)."""
+    coords = rr.ViewCoordinates.RIGHT_HAND_Z_UP if z_up else rr.ViewCoordinates.RDF
+    rec.log(WORLD, coords, static=True)
+
+
+def log_annotation_context(rec: rr.RecordingStream, label_map: LabelMap) -> None:
+    """Static class names and colours of ``label_map`` at ``world`` (applies to every entity below)."""
+    rec.log(WORLD, annotation_context(label_map), static=True)
+
+
+def log_description(rec: rr.RecordingStream, markdown: str) -> None:
+    """Static markdown text describing the recording (source, config, class table)."""
+    rec.log(DESCRIPTION, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
+
+
+def log_ego_transform(rec: rr.RecordingStream, T_world_lidar: NDArray[np.floating]) -> None:
+    """Ego pose of the current frame: (4, 4) T_world_lidar on ``world/ego``."""
+    T = np.asarray(T_world_lidar, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise FormatError(f"T_world_lidar must be a finite 4 x 4 matrix, got shape {T.shape}")
+    rec.log(EGO, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+
+
+def log_trajectory(rec: rr.RecordingStream, T_world_lidar: NDArray[np.floating]) -> None:
+    """Static trajectory: one line through the (N, 4, 4) poses' positions at ``world/trajectory``."""
+    poses = np.asarray(T_world_lidar, dtype=np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] < 1:
+        raise FormatError(f"trajectory must be (N, 4, 4) poses, got shape {poses.shape}")
+    positions = poses[:, :3, 3].astype(np.float32)
+    rec.log(TRAJECTORY, rr.LineStrips3D([positions], colors=[(255, 200, 0)], radii=[0.05]), static=True)
+
+
+def log_lidar_rig(rec: rr.RecordingStream, axis_length: float = 1.0) -> None:
+    """Static axes of the ego frame and of the LiDAR sensor (identity: the ego frame is the LiDAR frame)."""
+    rec.log(EGO, rr.TransformAxes3D(axis_length * 2.0), static=True)
+    rec.log(LIDAR, rr.TransformAxes3D(axis_length), static=True)
+
+
+def camera_from_lidar(P: NDArray[np.floating], T_cam0_lidar: NDArray[np.floating]) -> NDArray[np.float64]:
+    """(4, 4) T_cam_lidar of the camera of projection P = K [I | t] (KITTI rectified), given Tr."""
+    _, T_cam_cam0 = split_projection(P)
+    return T_cam_cam0 @ np.asarray(T_cam0_lidar, dtype=np.float64)
+
+
+def log_camera(
+    rec: rr.RecordingStream,
+    entity: str,
+    P: NDArray[np.floating],
+    T_cam0_lidar: NDArray[np.floating],
+    width: int,
+    height: int,
+) -> None:
+    """Static camera of the rig: Transform3D (camera from LiDAR) and Pinhole (K, RDF, width x height)."""
+    K, _ = split_projection(P)
+    T = camera_from_lidar(P, T_cam0_lidar)
+    rec.log(
+        entity,
+        rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3], relation=rr.TransformRelation.ChildFromParent),
+        static=True,
+    )
+    rec.log(
+        entity,
+        rr.Pinhole(
+            image_from_camera=K,
+            width=int(width),
+            height=int(height),
+            camera_xyz=rr.ViewCoordinates.RDF,
+            image_plane_distance=2.0,
+        ),
+        static=True,
+    )
+
+
+def log_image(rec: rr.RecordingStream, entity: str, data: bytes) -> None:
+    """Encoded PNG/JPEG bytes, passed through undecoded, at ``<entity>/image``."""
+    rec.log(f"{entity}/image", rr.EncodedImage(contents=data, media_type=imagecodec.media_type(data)))
+
+
+def log_depth(rec: rr.RecordingStream, entity: str, depth_mm: NDArray[np.integer]) -> None:
+    """(H, W) uint16 depth in millimetres (0 = no depth) at ``<entity>/depth``."""
+    depth = np.asarray(depth_mm)
+    if depth.ndim != 2:
+        raise FormatError(f"depth must be an (H, W) image, got shape {depth.shape}")
+    rec.log(f"{entity}/depth", rr.DepthImage(depth.astype(np.uint16), meter=1000.0))
+
+
+def log_projected(
+    rec: rr.RecordingStream,
+    entity: str,
+    points_lidar: NDArray[np.floating],
+    class_ids: NDArray[np.integer] | None,
+    P: NDArray[np.floating],
+    T_cam0_lidar: NDArray[np.floating],
+    width: int,
+    height: int,
+    *,
+    cell_px: int = 4,
+) -> int:
+    """Project LiDAR-frame points (voxel centres or a scan) into the camera as Points2D at ``<entity>/projected``.
+
+    Only the nearest point per ``cell_px`` pixel cell is kept. Returns the number logged.
+    """
+    proj = project_points(points_lidar, P, T_cam0_lidar, width, height, cell_px=cell_px)
+    ids = None if class_ids is None else np.asarray(class_ids, dtype=np.uint16)[proj.index]
+    rec.log(
+        f"{entity}/projected",
+        rr.Points2D(proj.uv, radii=rr.Radius.ui_points(2.0), class_ids=ids, draw_order=10.0),
+    )
+    return int(proj.index.size)
+
+
+@dataclass(frozen=True)
+class VoxelStats:
+    """Counts of one voxel frame (full masks, not their drawn surface)."""
+
+    occupied: int
+    anomaly: int
+    invalid: int
+    occluded: int
+
+    def as_dict(self) -> dict[str, float]:
+        """Name -> value, as logged under ``metrics/``."""
+        return {
+            "occupied": self.occupied,
+            "anomaly": self.anomaly,
+            "invalid": self.invalid,
+            "occluded": self.occluded,
+        }
+
+
+def _log_voxels(
+    rec: rr.RecordingStream,
+    entity: str,
+    centers: NDArray[np.float32],
+    class_ids: NDArray[np.uint16] | None,
+    color: tuple[int, int, int] | None,
+    grid: VoxelGridSpec,
+    style: str,
+    radius_scale: float,
+    palette: NDArray[np.uint8],
+) -> None:
+    if style == "points":
+        rec.log(
+            entity,
+            rr.Points3D(
+                centers, radii=grid.voxel_size * 0.5 * radius_scale, class_ids=class_ids, colors=color
+            ),
+        )
+        return
+    index = np.floor((centers - np.asarray(grid.min_corner)) / grid.voxel_size).astype(np.int32)
+    colors = palette[class_ids] if class_ids is not None else np.asarray([color], dtype=np.uint8)
+    rec.log(
+        entity,
+        rr.VoxelGridMap(
+            index,
+            [grid.voxel_size] * 3,
+            colors=colors,
+            translation=grid.min_corner,
+        ),
+    )
+
+
+def log_voxel_grid(
+    rec: rr.RecordingStream,
+    classes: NDArray[np.integer],
+    invalid: NDArray[np.bool_] | None,
+    occluded: NDArray[np.bool_] | None,
+    label_map: LabelMap,
+    *,
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+    style: str = "points",
+    masks: str = "surface",
+) -> tuple[VoxelStats, NDArray[np.float32], NDArray[np.uint16]]:
+    """Log one voxel frame under ``world/ego/voxels``.
+
+    Args:
+        classes: (X, Y, Z) class ids (0 empty, not logged; 255 ignored, logged as class 255).
+        invalid, occluded: (X, Y, Z) bool masks or None.
+        label_map: gives the anomaly classes (also drawn as bright boxes).
+        grid: geometry (voxel centres in the LiDAR frame, metres).
+        style: ``points`` (spheres of voxel size, class ids) or ``cubes`` (VoxelGridMap, palette colours).
+        masks: ``surface`` (only mask voxels with a face outside the mask), ``all`` or ``off``.
+
+    Returns:
+        The counts and the occupied voxels' (N, 3) centres and (N,) class ids (for projection).
+    """
+    if style not in VOXEL_STYLES:
+        raise ConfigError(f"voxel style must be one of {', '.join(VOXEL_STYLES)}, got {style!r}")
+    if masks not in MASK_STYLES:
+        raise ConfigError(f"mask style must be one of {', '.join(MASK_STYLES)}, got {masks!r}")
+    cls = np.asarray(classes)
+    occupied = cls != EMPTY_LABEL
+    semantic = voxel_set(occupied, cls, grid)
+    palette = np.full((0x10000, 3), 128, dtype=np.uint8)
+    for cid, rgb in display_colors(label_map).items():
+        palette[cid] = rgb
+    _log_voxels(rec, f"{VOXELS}/semantic", semantic.centers, semantic.values, None, grid, style, 1.0, palette)
+
+    anomaly = np.isin(semantic.values, np.asarray(label_map.anomaly_classes, dtype=np.uint16))
+    half = grid.voxel_size * 0.5 * 1.08
+    rec.log(
+        f"{VOXELS}/anomaly",
+        rr.Boxes3D(
+            centers=semantic.centers[anomaly],
+            half_sizes=[(half, half, half)],
+            class_ids=semantic.values[anomaly],
+            colors=[ANOMALY_BOX_COLOR],
+            fill_mode="solid",
+        ),
+    )
+    counts = {"invalid": 0, "occluded": 0}
+    for name, mask, color in (("invalid", invalid, INVALID_COLOR), ("occluded", occluded, OCCLUDED_COLOR)):
+        if mask is None:
+            continue
+        mask_b = np.asarray(mask, dtype=bool)
+        counts[name] = int(np.count_nonzero(mask_b))
+        if masks == "off":
+            continue
+        drawn = mask_surface(mask_b) if masks == "surface" else mask_b
+        vs = voxel_set(drawn, None, grid)
+        _log_voxels(rec, f"{VOXELS}/{name}", vs.centers, None, color, grid, style, 0.6, palette)
+    stats = VoxelStats(
+        occupied=len(semantic),
+        anomaly=int(np.count_nonzero(anomaly)),
+        invalid=counts["invalid"],
+        occluded=counts["occluded"],
+    )
+    return stats, semantic.centers, semantic.values
+
+
+def log_scan_points(
+    rec: rr.RecordingStream, points: NDArray[np.floating], class_ids: NDArray[np.integer] | None
+) -> None:
+    """A scan at ``world/ego/lidar/points``: (N, >=3) LiDAR-frame metres, optional (N,) class ids."""
+    xyz = np.asarray(points, dtype=np.float32)
+    if xyz.ndim != 2 or xyz.shape[1] < 3:
+        raise FormatError(f"scan points must be (N, >=3), got shape {xyz.shape}")
+    ids = None
+    color = None
+    if class_ids is not None:
+        ids = np.asarray(class_ids, dtype=np.uint16)
+        if ids.shape != (xyz.shape[0],):
+            raise FormatError(f"{ids.shape[0]} point labels for {xyz.shape[0]} points")
+    else:
+        color = (200, 200, 255)
+    rec.log(SCAN, rr.Points3D(xyz[:, :3], radii=rr.Radius.ui_points(1.5), class_ids=ids, colors=color))
+
+
+def log_frame_scalars(rec: rr.RecordingStream, stats: Mapping[str, float]) -> None:
+    """Per-frame statistics as Scalars at ``metrics/<name>``."""
+    for name, value in stats.items():
+        rec.log(f"{METRICS}/{name}", rr.Scalars([float(value)]))
+
+
+def log_series_style(rec: rr.RecordingStream, names: Sequence[str]) -> None:
+    """Static SeriesLines naming each ``metrics/<name>`` series."""
+    for name in names:
+        rec.log(f"{METRICS}/{name}", rr.SeriesLines(names=[name]), static=True)
+
+
+def default_blueprint(cameras: Sequence[str] = (CAM,), *, show_masks: bool = False) -> rrb.Blueprint:
+    """The default layout: the 3D view beside the camera view(s), metrics below the cameras.
+
+    Invalid/occluded voxel entities start hidden unless ``show_masks``; toggle them in the
+    viewer's blueprint panel.
+    """
+    overrides: dict[str, Any] = {}
+    if not show_masks:
+        overrides = {f"{VOXELS}/{n}": rrb.EntityBehavior(visible=False) for n in ("invalid", "occluded")}
+    view3d = rrb.Spatial3DView(origin=WORLD, name="3D", overrides=overrides)
+    side: list[Any] = [
+        rrb.Spatial2DView(origin=cam, name=cam.rsplit("/", 1)[-1], contents=["$origin/**"]) for cam in cameras
+    ]
+    side.append(rrb.TimeSeriesView(origin=METRICS, name="metrics"))
+    side.append(rrb.TextDocumentView(origin=DESCRIPTION, name="description"))
+    return rrb.Blueprint(
+        rrb.Horizontal(view3d, rrb.Vertical(*side), column_shares=[3, 2]),
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+@dataclass
+class _CameraState:
+    width: int
+    height: int
+    P: NDArray[np.float64]
+    T_cam0_lidar: NDArray[np.float64]
+
+
+@dataclass
+class _RecorderState:
+    z_up_logged: bool = False
+    cameras: dict[str, _CameraState] = field(default_factory=dict)
+    poses: dict[int, NDArray[np.float64]] = field(default_factory=dict)
+    trajectory_logged: bool = False
+    series: set[str] = field(default_factory=set)
+
+
+class RerunRecorder:
+    """Log frames to a Rerun recording while converting (or viewing); one instance per output.
+
+    Args:
+        path_rrd: the ``.rrd`` to write (atomically: a temporary file renamed on :meth:`close`),
+            or None to only spawn/serve.
+        label_map: class names, colours and anomaly classes (a static AnnotationContext).
+        grid: voxel grid geometry.
+        voxel_style: ``points`` (default) or ``cubes``.
+        masks: how invalid/occluded voxels are drawn: ``surface`` (default), ``all``, ``off``.
+        jpeg_quality: re-encode images as JPEG of this quality (1..100, smaller files);
+            None passes the PNG/JPEG bytes through unchanged.
+        project: also project voxels / points into camera images.
+        spawn: stream to a newly spawned native viewer as well.
+        serve: host a gRPC server on localhost and a web viewer for it (see :attr:`web_url`).
+        force: overwrite an existing ``path_rrd``.
+        description: markdown shown in the description view.
+    """
+
+    def __init__(
+        self,
+        path_rrd: str | Path | None,
+        label_map: LabelMap,
+        *,
+        grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+        voxel_style: str = "points",
+        masks: str = "surface",
+        jpeg_quality: int | None = 85,
+        project: bool = True,
+        spawn: bool = False,
+        serve: bool = False,
+        force: bool = False,
+        description: str | None = None,
+        app_id: str = "occ_ingest",
+        web_port: int | None = None,
+        grpc_port: int = 9876,
+    ) -> None:
+        if voxel_style not in VOXEL_STYLES:
+            raise ConfigError(f"voxel style must be one of {', '.join(VOXEL_STYLES)}, got {voxel_style!r}")
+        if masks not in MASK_STYLES:
+            raise ConfigError(f"mask style must be one of {', '.join(MASK_STYLES)}, got {masks!r}")
+        if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
+            raise ConfigError(f"JPEG quality must be in 1..100, got {jpeg_quality}")
+        if path_rrd is None and not (spawn or serve):
+            raise ConfigError("nothing to log to: give an .rrd path, spawn or serve")
+        self.path = None if path_rrd is None else Path(path_rrd)
+        if self.path is not None:
+            if self.path.suffix != ".rrd":
+                raise ConfigError(f"{self.path}: a Rerun recording must end in .rrd")
+            if self.path.exists() and not force:
+                raise OutputExistsError(f"{self.path} exists; rerun with --force to overwrite it")
+        self.label_map = label_map
+        self.grid = grid
+        self.voxel_style = voxel_style
+        self.masks = masks
+        self.jpeg_quality = jpeg_quality
+        self.project = project
+        self.web_url: str | None = None
+        self._state = _RecorderState()
+        self._closed = False
+        self._finished = False
+        self._tmp: Path | None = None
+        self.rec = new_recording(app_id)
+        sinks: list[Any] = []
+        try:
+            if self.path is not None:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+                sinks.append(rr.FileSink(str(self._tmp)))
+            if spawn:
+                self.rec.spawn(port=grpc_port, connect=False, default_blueprint=default_blueprint())
+                sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{grpc_port}/proxy"))
+            if serve:
+                server = rr.GrpcServerSink("127.0.0.1", grpc_port)
+                sinks.append(server)
+            self.rec.set_sinks(*sinks)
+            if serve:
+                rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=server.uri)
+                self.web_url = f"http://localhost:{web_port or 9090}/?url={server.uri}"
+        except (RuntimeError, OSError) as err:
+            self._discard()
+            raise DependencyError(f"could not start the Rerun sink: {err}") from err
+        log_annotation_context(self.rec, label_map)
+        log_lidar_rig(self.rec)
+        if description:
+            log_description(self.rec, description)
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _frame(self, frame_index: int, time_s: float | None, T_world_lidar: NDArray[np.floating] | None) -> None:
+        if self._closed:
+            raise ConfigError("the Rerun recorder is closed")
+        set_frame_time(self.rec, frame_index, time_s)
+        if T_world_lidar is not None:
+            T = np.asarray(T_world_lidar, dtype=np.float64)
+            log_ego_transform(self.rec, T)
+            self._state.poses[int(frame_index)] = T
+
+    def _world(self, z_up: bool) -> None:
+        if not self._state.z_up_logged:
+            log_world(self.rec, z_up=z_up)
+            self._state.z_up_logged = True
+
+    def _scalars(self, stats: Mapping[str, float]) -> None:
+        new = [n for n in stats if n not in self._state.series]
+        if new:
+            log_series_style(self.rec, new)
+            self._state.series.update(new)
+        log_frame_scalars(self.rec, stats)
+
+    def _camera(self, entity: str, image: bytes, P: NDArray[np.floating], Tr: NDArray[np.floating]) -> _CameraState:
+        """Log the (possibly re-encoded) image; log the camera once (or again when it changes)."""
+        data = image
+        if self.jpeg_quality is not None:
+            data, (width, height) = imagecodec.to_jpeg(image, self.jpeg_quality)
+        else:
+            width, height = imagecodec.image_size(image)
+        cam = self._state.cameras.get(entity)
+        P = np.asarray(P, dtype=np.float64)
+        Tr = np.asarray(Tr, dtype=np.float64)
+        if (
+            cam is None
+            or (cam.width, cam.height) != (width, height)
+            or not np.array_equal(cam.P, P)
+            or not np.array_equal(cam.T_cam0_lidar, Tr)
+        ):
+            log_camera(self.rec, entity, P, Tr, width, height)
+            cam = _CameraState(width=width, height=height, P=P, T_cam0_lidar=Tr)
+            self._state.cameras[entity] = cam
+        log_image(self.rec, entity, data)
+        return cam
+
+    # -- public API ----------------------------------------------------------------------------
+    def log_voxel_frame(
+        self,
+        frame_index: int,
+        voxel_labels: NDArray[np.integer],
+        invalid: NDArray[np.bool_] | None,
+        occluded: NDArray[np.bool_] | None,
+        T_world_lidar: NDArray[np.floating] | None,
+        image: bytes | None = None,
+        calib: KittiCalib | None = None,
+        *,
+        time_s: float | None = None,
+        labels_are_classes: bool = False,
+    ) -> VoxelStats:
+        """Log one voxel frame (and its front image, projected voxels and statistics).
+
+        Args:
+            frame_index: frame number (the ``NNNNNN`` of the file names).
+            voxel_labels: (X, Y, Z) raw semantic ids (the ``.label`` voxel file), mapped through the
+                label map's completion rule (raw 0 empty; class 0 -> 255 ignored); with
+                ``labels_are_classes`` they are class ids already (0 empty, 255 ignored).
+            invalid, occluded: (X, Y, Z) bool masks, or None.
+            T_world_lidar: (4, 4) LiDAR pose of this frame in the world (LiDAR frame of scan 0), or None.
+            image: encoded PNG/JPEG of the camera whose projection is ``calib.P0``.
+            calib: KITTI calib (P0 and Tr = LiDAR -> camera 0); needed to place the image.
+            time_s: time of the frame in seconds (times.txt).
+        """
+        labels = np.asarray(voxel_labels)
+        if labels.shape != self.grid.dims:
+            raise FormatError(f"voxel labels shape {labels.shape}, expected {self.grid.dims}")
+        if labels_are_classes:
+            classes = labels.astype(np.uint16)
+        else:
+            classes = self.label_map.completion_lut()[labels.astype(np.uint16)].astype(np.uint16)
+        self._world(True)
+        self._frame(frame_index, time_s, T_world_lidar)
+        stats, centers, class_ids = log_voxel_grid(
+            self.rec,
+            classes,
+            invalid,
+            occluded,
+            self.label_map,
+            grid=self.grid,
+            style=self.voxel_style,
+            masks=self.masks,
+        )
+        values = stats.as_dict()
+        if image is not None and calib is not None:
+            cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)
+            if self.project:
+                values["projected"] = log_projected(
+                    self.rec, CAM, centers, class_ids, cam.P, cam.T_cam0_lidar, cam.width, cam.height
+                )
+        self._scalars(values)
+        return stats
+
+    def log_scan(
+        self,
+        frame_index: int,
+        points: NDArray[np.floating],
+        labels: NDArray[np.integer] | None,
+        T_world_lidar: NDArray[np.floating] | None,
+        *,
+        time_s: float | None = None,
+        image: bytes | None = None,
+        calib: KittiCalib | None = None,
+    ) -> int:
+        """Log a LiDAR scan: (N, >=3) points in the LiDAR frame, optional (N,) uint32 raw labels.
+
+        Raw semantic ids (low 16 bits) are mapped through the label map's completion rule, so
+        points and voxels share one set of class ids. Returns the number of points.
+        """
+        xyz = np.asarray(points)
+        class_ids = None
+        if labels is not None:
+            sem = (np.asarray(labels, dtype=np.uint32) & 0xFFFF).astype(np.uint16)
+            class_ids = self.label_map.completion_lut()[sem].astype(np.uint16)
+        self._world(True)
+        self._frame(frame_index, time_s, T_world_lidar)
+        log_scan_points(self.rec, xyz, class_ids)
+        values: dict[str, float] = {"points": int(xyz.shape[0])}
+        if class_ids is not None:
+            anomaly = np.isin(class_ids, np.asarray(self.label_map.anomaly_classes, dtype=np.uint16))
+            values["anomaly_points"] = int(np.count_nonzero(anomaly))
+        if image is not None and calib is not None:
+            cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)
+            if self.project:
+                values["projected"] = log_projected(
+                    self.rec, CAM, xyz, class_ids, cam.P, cam.T_cam0_lidar, cam.width, cam.height, cell_px=2
+                )
+        self._scalars(values)
+        return int(xyz.shape[0])
+
+    def log_stereo_frame(
+        self,
+        frame_index: int,
+        left_png_bytes: bytes,
+        calib: KittiCalib,
+        depth: NDArray[np.integer] | None = None,
+        T_world_cam: NDArray[np.floating] | None = None,
+        *,
+        right_png_bytes: bytes | None = None,
+        points: NDArray[np.floating] | None = None,
+        time_s: float | None = None,
+    ) -> None:
+        """Log one stereo frame of a KITTI stereo folder.
+
+        Args:
+            frame_index: frame number.
+            left_png_bytes: encoded ``image_2`` (projection P2, else P0).
+            calib: KITTI calib (P2/P3 or P0/P1, Tr).
+            depth: (H, W) uint16 depth of the left image in millimetres, or None.
+            T_world_cam: (4, 4) pose of camera 0 as a ``poses.txt`` row (camera 0 frame of frame 0);
+                the ego (Tr frame) pose logged is Tr^-1 T_world_cam Tr.
+            right_png_bytes: encoded ``image_3`` (projection P3, else P1), or None.
+            points: (N, >=3) pseudo-LiDAR points in the Tr frame, or None.
+            time_s: time of the frame in seconds.
+        """
+        Tr = calib.T_cam_lidar
+        # A camera-frame world (Tr = identity rotation) is y-down: show it RDF.
+        self._world(not np.allclose(Tr[:3, :3], np.eye(3), atol=1e-6))
+        T_world_lidar = None
+        if T_world_cam is not None:
+            T_world_lidar = lidar_poses_from_kitti(np.asarray(T_world_cam)[None], Tr)[0]
+        self._frame(frame_index, time_s, T_world_lidar)
+        P_left = calib.projections.get("P2", calib.projections.get("P0"))
+        P_right = calib.projections.get("P3", calib.projections.get("P1"))
+        if P_left is None:
+            raise FormatError("stereo calib has neither P2 nor P0")
+        cam = self._camera(CAM, left_png_bytes, P_left, Tr)
+        values: dict[str, float] = {}
+        if right_png_bytes is not None and P_right is not None:
+            self._camera(CAM_RIGHT, right_png_bytes, P_right, Tr)
+        if depth is not None:
+            log_depth(self.rec, CAM, depth)
+            values["depth_valid_px"] = int(np.count_nonzero(np.asarray(depth)))
+        if points is not None:
+            xyz = np.asarray(points)
+            log_scan_points(self.rec, xyz, None)
+            values["points"] = int(xyz.shape[0])
+            if self.project:
+                values["projected"] = log_projected(
+                    self.rec, CAM, xyz, None, cam.P, cam.T_cam0_lidar, cam.width, cam.height, cell_px=2
+                )
+        if values:
+            self._scalars(values)
+
+    def log_trajectory(self, T_world_lidar: NDArray[np.floating]) -> None:
+        """Log the whole trajectory now (N, 4, 4); otherwise :meth:`close` logs the frames' poses."""
+        log_trajectory(self.rec, T_world_lidar)
+        self._state.trajectory_logged = True
+
+    def finish(self) -> None:
+        """Log the trajectory and the default blueprint and flush (sinks stay open: a server keeps serving)."""
+        if self._finished or self._closed:
+            return
+        if not self._state.trajectory_logged and self._state.poses:
+            poses = np.stack([self._state.poses[k] for k in sorted(self._state.poses)])
+            log_trajectory(self.rec, poses)
+        cameras = [c for c in (CAM, CAM_RIGHT) if c in self._state.cameras] or [CAM]
+        self.rec.send_blueprint(default_blueprint(cameras), make_active=True, make_default=True)
+        self.rec.flush()
+        self._finished = True
+
+    def close(self) -> Path | None:
+        """:meth:`finish`, close the sinks and move the .rrd into place; returns its path (None if not saved)."""
+        if self._closed:
+            return self.path
+        self.finish()
+        self.rec.disconnect()
+        self._closed = True
+        if self._tmp is not None and self.path is not None:
+            os.replace(self._tmp, self.path)
+        return self.path
+
+    def _discard(self) -> None:
+        self._closed = True
+        with contextlib.suppress(Exception):
+            self.rec.disconnect()
+        if self._tmp is not None:
+            with contextlib.suppress(FileNotFoundError):
+                self._tmp.unlink()
+
+    def __enter__(self) -> RerunRecorder:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self._discard()
