@@ -27,7 +27,7 @@ def media_type(data: bytes) -> str:
 
 
 def decode(data: bytes, *, unchanged: bool = False) -> NDArray[np.generic]:
-    """Decode PNG/JPEG bytes: (H, W, 3) uint8 BGR, or the stored array (e.g. uint16 depth) when ``unchanged``."""
+    """Decode PNG/JPEG bytes: (H, W, 3) uint8 BGR, or the stored array (uint16 depth) if ``unchanged``."""
     import cv2
 
     flag = cv2.IMREAD_UNCHANGED if unchanged else cv2.IMREAD_COLOR

@@ -28,7 +28,9 @@ class VoxelSet:
 
 
 def voxel_set(
-    mask: NDArray[np.bool_], values: NDArray[np.integer] | None = None, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID
+    mask: NDArray[np.bool_],
+    values: NDArray[np.integer] | None = None,
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
 ) -> VoxelSet:
     """Centres (and values, e.g. class ids) of the voxels where ``mask`` is set, in C order.
 
@@ -61,8 +63,10 @@ def mask_surface(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return mask & ~ndimage.binary_erosion(mask, border_value=0)
 
 
-def lidar_poses_from_kitti(poses_cam: NDArray[np.floating], T_cam_lidar: NDArray[np.floating]) -> NDArray[np.float64]:
-    """LiDAR poses T_k = Tr^-1 P_k Tr from KITTI camera-0 poses P_k (N, 4, 4); world = LiDAR frame of scan 0."""
+def lidar_poses_from_kitti(
+    poses_cam: NDArray[np.floating], T_cam_lidar: NDArray[np.floating]
+) -> NDArray[np.float64]:
+    """LiDAR poses T_k = Tr^-1 P_k Tr from KITTI camera-0 poses P_k (N, 4, 4); world: LiDAR of scan 0."""
     tr = np.asarray(T_cam_lidar, dtype=np.float64)
     return np.linalg.inv(tr) @ np.asarray(poses_cam, dtype=np.float64) @ tr
 
@@ -74,7 +78,9 @@ def split_projection(P: NDArray[np.floating]) -> tuple[NDArray[np.float64], NDAr
     if abs(np.linalg.det(K)) < 1e-12 or abs(K[2, 2]) < 1e-12:
         raise CalibrationError("projection matrix has a singular 3 x 3 part (not K [I | t])")
     if np.abs(K[2, :2]).max() > 1e-9 or np.abs(K[1, 0]) > 1e-9:
-        raise CalibrationError("projection matrix is not of the rectified form K [I | t] (upper-triangular K)")
+        raise CalibrationError(
+            "projection matrix is not of the rectified form K [I | t] (upper-triangular K)"
+        )
     T = np.eye(4)
     T[:3, 3] = np.linalg.solve(K, proj[:, 3])
     return K, T
@@ -82,7 +88,7 @@ def split_projection(P: NDArray[np.floating]) -> tuple[NDArray[np.float64], NDAr
 
 @dataclass(frozen=True)
 class Projection:
-    """Points projected into an image: (M, 2) float32 pixel coordinates, (M,) depth in metres, (M,) source rows."""
+    """Points projected into an image: (M, 2) float32 pixels, (M,) depth (metres), (M,) source rows."""
 
     uv: NDArray[np.float32]
     depth: NDArray[np.float32]
@@ -124,7 +130,9 @@ def project_points(
     index = np.flatnonzero(keep)
     if cell_px > 0 and index.size:
         cells_x = (width + cell_px - 1) // cell_px
-        cell = (uv[index, 1] // cell_px).astype(np.int64) * cells_x + (uv[index, 0] // cell_px).astype(np.int64)
+        cell = (uv[index, 1] // cell_px).astype(np.int64) * cells_x + (uv[index, 0] // cell_px).astype(
+            np.int64
+        )
         order = np.lexsort((depth[index], cell))
         first = np.ones(order.size, dtype=bool)
         first[1:] = cell[order[1:]] != cell[order[:-1]]

@@ -127,10 +127,9 @@ def parse_frame_range(text: str | None) -> tuple[int | None, int | None]:
     start_s, sep, end_s = text.partition(":")
     try:
         start = int(start_s) if start_s.strip() else None
-        if not sep:
-            end = None if start is None else start + 1
-        else:
-            end = int(end_s) if end_s.strip() else None
+        end = int(end_s) if sep and end_s.strip() else None
+        if not sep and start is not None:
+            end = start + 1
     except ValueError as err:
         raise ConfigError(f"--frames {text!r}: expected START:END frame numbers, e.g. 0:50 or 10:") from err
     if (start is not None and start < 0) or (end is not None and end < 0):

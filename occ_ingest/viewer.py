@@ -84,7 +84,9 @@ def annotation_context(label_map: LabelMap) -> rr.AnnotationContext:
     names = label_map.class_names()
     colors = display_colors(label_map)
     ids = sorted(set(names) | set(colors))
-    return rr.AnnotationContext([(i, names.get(i, f"class {i}"), colors.get(i, (128, 128, 128))) for i in ids])
+    return rr.AnnotationContext(
+        [(i, names.get(i, f"class {i}"), colors.get(i, (128, 128, 128))) for i in ids]
+    )
 
 
 def new_recording(app_id: str = "occ_ingest") -> rr.RecordingStream:
@@ -153,6 +155,7 @@ def camera_from_lidar(P: NDArray[np.floating], T_cam0_lidar: NDArray[np.floating
 def log_camera(
     rec: rr.RecordingStream,
     entity: str,
+    *,
     P: NDArray[np.floating],
     T_cam0_lidar: NDArray[np.floating],
     width: int,
@@ -197,14 +200,14 @@ def log_projected(
     entity: str,
     points_lidar: NDArray[np.floating],
     class_ids: NDArray[np.integer] | None,
+    *,
     P: NDArray[np.floating],
     T_cam0_lidar: NDArray[np.floating],
     width: int,
     height: int,
-    *,
     cell_px: int = 4,
 ) -> int:
-    """Project LiDAR-frame points (voxel centres or a scan) into the camera as Points2D at ``<entity>/projected``.
+    """Project LiDAR-frame points (voxel centres, a scan) into the camera: Points2D at ``<entity>/projected``.
 
     Only the nearest point per ``cell_px`` pixel cell is kept. Returns the number logged.
     """
@@ -241,6 +244,7 @@ def _log_voxels(
     entity: str,
     centers: NDArray[np.float32],
     class_ids: NDArray[np.uint16] | None,
+    *,
     color: tuple[int, int, int] | None,
     grid: VoxelGridSpec,
     style: str,
@@ -302,7 +306,17 @@ def log_voxel_grid(
     palette = np.full((0x10000, 3), 128, dtype=np.uint8)
     for cid, rgb in display_colors(label_map).items():
         palette[cid] = rgb
-    _log_voxels(rec, f"{VOXELS}/semantic", semantic.centers, semantic.values, None, grid, style, 1.0, palette)
+    _log_voxels(
+        rec,
+        f"{VOXELS}/semantic",
+        semantic.centers,
+        semantic.values,
+        color=None,
+        grid=grid,
+        style=style,
+        radius_scale=1.0,
+        palette=palette,
+    )
 
     anomaly = np.isin(semantic.values, np.asarray(label_map.anomaly_classes, dtype=np.uint16))
     half = grid.voxel_size * 0.5 * 1.08
@@ -326,7 +340,17 @@ def log_voxel_grid(
             continue
         drawn = mask_surface(mask_b) if masks == "surface" else mask_b
         vs = voxel_set(drawn, None, grid)
-        _log_voxels(rec, f"{VOXELS}/{name}", vs.centers, None, color, grid, style, 0.6, palette)
+        _log_voxels(
+            rec,
+            f"{VOXELS}/{name}",
+            vs.centers,
+            None,
+            color=color,
+            grid=grid,
+            style=style,
+            radius_scale=0.6,
+            palette=palette,
+        )
     stats = VoxelStats(
         occupied=len(semantic),
         anomaly=int(np.count_nonzero(anomaly)),
@@ -372,10 +396,10 @@ def default_blueprint(cameras: Sequence[str] = (CAM,), *, show_masks: bool = Fal
     Invalid/occluded voxel entities start hidden unless ``show_masks``; toggle them in the
     viewer's blueprint panel.
     """
-    overrides: dict[str, Any] = {}
+    overrides: dict[str, rrb.EntityBehavior] = {}
     if not show_masks:
         overrides = {f"{VOXELS}/{n}": rrb.EntityBehavior(visible=False) for n in ("invalid", "occluded")}
-    view3d = rrb.Spatial3DView(origin=WORLD, name="3D", overrides=overrides)
+    view3d = rrb.Spatial3DView(origin=WORLD, name="3D", overrides=overrides)  # type: ignore[arg-type]
     side: list[Any] = [
         rrb.Spatial2DView(origin=cam, name=cam.rsplit("/", 1)[-1], contents=["$origin/**"]) for cam in cameras
     ]
@@ -493,7 +517,9 @@ class RerunRecorder:
             log_description(self.rec, description)
 
     # -- helpers -------------------------------------------------------------------------------
-    def _frame(self, frame_index: int, time_s: float | None, T_world_lidar: NDArray[np.floating] | None) -> None:
+    def _frame(
+        self, frame_index: int, time_s: float | None, T_world_lidar: NDArray[np.floating] | None
+    ) -> None:
         if self._closed:
             raise ConfigError("the Rerun recorder is closed")
         set_frame_time(self.rec, frame_index, time_s)
@@ -514,7 +540,9 @@ class RerunRecorder:
             self._state.series.update(new)
         log_frame_scalars(self.rec, stats)
 
-    def _camera(self, entity: str, image: bytes, P: NDArray[np.floating], Tr: NDArray[np.floating]) -> _CameraState:
+    def _camera(
+        self, entity: str, image: bytes, P: NDArray[np.floating], Tr: NDArray[np.floating]
+    ) -> _CameraState:
         """Log the (possibly re-encoded) image; log the camera once (or again when it changes)."""
         data = image
         if self.jpeg_quality is not None:
@@ -522,22 +550,22 @@ class RerunRecorder:
         else:
             width, height = imagecodec.image_size(image)
         cam = self._state.cameras.get(entity)
-        P = np.asarray(P, dtype=np.float64)
-        Tr = np.asarray(Tr, dtype=np.float64)
+        P_64 = np.asarray(P, dtype=np.float64)
+        Tr_64 = np.asarray(Tr, dtype=np.float64)
         if (
             cam is None
             or (cam.width, cam.height) != (width, height)
-            or not np.array_equal(cam.P, P)
-            or not np.array_equal(cam.T_cam0_lidar, Tr)
+            or not np.array_equal(cam.P, P_64)
+            or not np.array_equal(cam.T_cam0_lidar, Tr_64)
         ):
-            log_camera(self.rec, entity, P, Tr, width, height)
-            cam = _CameraState(width=width, height=height, P=P, T_cam0_lidar=Tr)
+            log_camera(self.rec, entity, P=P_64, T_cam0_lidar=Tr_64, width=width, height=height)
+            cam = _CameraState(width=width, height=height, P=P_64, T_cam0_lidar=Tr_64)
             self._state.cameras[entity] = cam
         log_image(self.rec, entity, data)
         return cam
 
     # -- public API ----------------------------------------------------------------------------
-    def log_voxel_frame(
+    def log_voxel_frame(  # noqa: PLR0917 (the converters' call shape)
         self,
         frame_index: int,
         voxel_labels: NDArray[np.integer],
@@ -587,7 +615,14 @@ class RerunRecorder:
             cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)
             if self.project:
                 values["projected"] = log_projected(
-                    self.rec, CAM, centers, class_ids, cam.P, cam.T_cam0_lidar, cam.width, cam.height
+                    self.rec,
+                    CAM,
+                    centers,
+                    class_ids,
+                    P=cam.P,
+                    T_cam0_lidar=cam.T_cam0_lidar,
+                    width=cam.width,
+                    height=cam.height,
                 )
         self._scalars(values)
         return stats
@@ -624,7 +659,15 @@ class RerunRecorder:
             cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)
             if self.project:
                 values["projected"] = log_projected(
-                    self.rec, CAM, xyz, class_ids, cam.P, cam.T_cam0_lidar, cam.width, cam.height, cell_px=2
+                    self.rec,
+                    CAM,
+                    xyz,
+                    class_ids,
+                    P=cam.P,
+                    T_cam0_lidar=cam.T_cam0_lidar,
+                    width=cam.width,
+                    height=cam.height,
+                    cell_px=2,
                 )
         self._scalars(values)
         return int(xyz.shape[0])
@@ -678,7 +721,15 @@ class RerunRecorder:
             values["points"] = int(xyz.shape[0])
             if self.project:
                 values["projected"] = log_projected(
-                    self.rec, CAM, xyz, None, cam.P, cam.T_cam0_lidar, cam.width, cam.height, cell_px=2
+                    self.rec,
+                    CAM,
+                    xyz,
+                    None,
+                    P=cam.P,
+                    T_cam0_lidar=cam.T_cam0_lidar,
+                    width=cam.width,
+                    height=cam.height,
+                    cell_px=2,
                 )
         if values:
             self._scalars(values)
@@ -689,7 +740,7 @@ class RerunRecorder:
         self._state.trajectory_logged = True
 
     def finish(self) -> None:
-        """Log the trajectory and the default blueprint and flush (sinks stay open: a server keeps serving)."""
+        """Log trajectory and default blueprint, flush; sinks stay open (a server keeps serving)."""
         if self._finished or self._closed:
             return
         if not self._state.trajectory_logged and self._state.poses:
@@ -701,7 +752,7 @@ class RerunRecorder:
         self._finished = True
 
     def close(self) -> Path | None:
-        """:meth:`finish`, close the sinks and move the .rrd into place; returns its path (None if not saved)."""
+        """:meth:`finish`, close the sinks, move the .rrd into place; returns its path (None: not saved)."""
         if self._closed:
             return self.path
         self.finish()

@@ -41,7 +41,9 @@ class ViewConfig:
         if self.masks not in MASK_STYLES:
             raise ConfigError(f"--masks must be one of {', '.join(MASK_STYLES)}, got {self.masks!r}")
         if not 0 <= self.jpeg_quality <= 100:
-            raise ConfigError(f"--jpeg-quality must be in 0..100 (0 keeps the files' bytes), got {self.jpeg_quality}")
+            raise ConfigError(
+                f"--jpeg-quality must be in 0..100 (0 keeps the files' bytes), got {self.jpeg_quality}"
+            )
         if self.save is not None and self.save.suffix != ".rrd":
             raise ConfigError(f"--save {self.save}: a Rerun recording must end in .rrd")
 
@@ -100,27 +102,37 @@ def log_frame(recorder: RerunRecorder, frame: ViewFrame, layout: str, calib: obj
 
 def view(
     path: Annotated[Path, typer.Argument(help="Dataset root or sequence folder (any of the three layouts).")],
-    seq: Annotated[str | None, typer.Option("--seq", help="Sequence to show (needed when PATH holds several).")] = None,
+    *,
+    seq: Annotated[
+        str | None, typer.Option("--seq", help="Sequence to show (needed when PATH holds several).")
+    ] = None,
     frames: Annotated[
-        str | None, typer.Option("--frames", help="Frame numbers START:END (END exclusive), e.g. 0:50 or 100:.")
+        str | None,
+        typer.Option("--frames", help="Frame numbers START:END (END exclusive), e.g. 0:50 or 100:."),
     ] = None,
     save: Annotated[
         Path | None,
         typer.Option("--save", help="Write the recording here (default ./<folder>_<seq>.rrd when headless)."),
     ] = None,
-    spawn: Annotated[bool, typer.Option("--spawn", help="Open the native Rerun viewer and stream to it.")] = False,
+    spawn: Annotated[
+        bool, typer.Option("--spawn", help="Open the native Rerun viewer and stream to it.")
+    ] = False,
     serve: Annotated[
         bool, typer.Option("--serve", help="Serve the web viewer on localhost and wait (Ctrl-C to stop).")
     ] = False,
     voxels: Annotated[
-        str, typer.Option("--voxels", help="Voxel drawing: 'points' (voxel-sized spheres, class ids) or 'cubes'.")
+        str,
+        typer.Option("--voxels", help="Voxel drawing: 'points' (voxel-sized spheres, class ids) or 'cubes'."),
     ] = "points",
     masks: Annotated[
         str,
-        typer.Option("--masks", help="Invalid/occluded voxels: 'surface' (default, small files), 'all' or 'off'."),
+        typer.Option(
+            "--masks", help="Invalid/occluded voxels: 'surface' (default, small files), 'all' or 'off'."
+        ),
     ] = "surface",
     jpeg_quality: Annotated[
-        int, typer.Option("--jpeg-quality", help="Re-encode images as JPEG of this quality; 0 keeps PNG bytes.")
+        int,
+        typer.Option("--jpeg-quality", help="Re-encode images as JPEG of this quality; 0 keeps PNG bytes."),
     ] = 85,
     no_project: Annotated[
         bool, typer.Option("--no-project", help="Do not project voxels/points into the camera images.")
@@ -208,7 +220,8 @@ def view(
     if written is not None:
         size_mb = written.stat().st_size / 1e6
         out.print(
-            f"wrote {written} ({len(source.frames)} frames of {source.layout} sequence {source.seq}, {size_mb:.1f} MB)",
+            f"wrote {written} ({len(source.frames)} frames of {source.layout} sequence {source.seq}, "
+            f"{size_mb:.1f} MB)",
             markup=False,
             highlight=False,
         )

@@ -75,7 +75,9 @@ def voxel_frame(k: int) -> VoxelTruth:
     return VoxelTruth(raw=raw, invalid=invalid, occluded=occluded, anomaly_index=idx)
 
 
-def build_vaa_stu(root: Path, frames: tuple[int, ...] = (0, 5, 10), n_scans: int = 12, manifest_map: str | None = None) -> dict[int, VoxelTruth]:
+def build_vaa_stu(
+    root: Path, frames: tuple[int, ...] = (0, 5, 10), n_scans: int = 12, manifest_map: str | None = None
+) -> dict[int, VoxelTruth]:
     seq = root / "01"
     truth = {}
     lm = load_label_map("occood")
@@ -142,7 +144,7 @@ def build_stereo(root: Path, n: int = 3) -> Path:
         (seq / "depth").mkdir(parents=True, exist_ok=True)
         depth = np.zeros((HEIGHT, WIDTH), np.uint16)
         depth[100:200, 300:600] = 5000
-        ok, buf = cv2.imencode(".png", depth)
+        _, buf = cv2.imencode(".png", depth)
         (seq / "depth" / f"{f:06d}.png").write_bytes(buf.tobytes())
         pts, _ = scan_frame(f)
         pts[:, 3] = 1.0
@@ -174,7 +176,9 @@ def read_rrd(path: Path) -> RrdContent:
     from rerun.chunk import RrdReader
 
     reader = RrdReader(str(path))
-    entities: dict[str, dict[int | None, dict[str, list[Any]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    entities: dict[str, dict[int | None, dict[str, list[Any]]]] = defaultdict(
+        lambda: defaultdict(lambda: defaultdict(list))
+    )
     timelines: set[str] = set()
     for chunk in reader.stream().to_chunks():
         timelines |= set(chunk.timeline_names)

@@ -25,7 +25,9 @@ def _record_voxels(path: Path, n: int = 3, **kwargs: object) -> list:
         for k, t in enumerate(truths):
             T = np.eye(4)
             T[0, 3] = 2.0 * k
-            rec.log_voxel_frame(5 * k, t.raw, t.invalid, t.occluded, T, image=png(k), calib=calib_mono(), time_s=0.5 * k)
+            rec.log_voxel_frame(
+                5 * k, t.raw, t.invalid, t.occluded, T, image=png(k), calib=calib_mono(), time_s=0.5 * k
+            )
     return truths
 
 
@@ -47,10 +49,14 @@ def test_voxel_frames_read_back(tmp_path: Path) -> None:
         boxes = c.column(f"{VOX}/anomaly", f, "Boxes3D:class_ids")
         assert boxes == [20] * len(t.anomaly_index) == [20] * 9 * (2 + k)
         centers = np.asarray(c.column(f"{VOX}/anomaly", f, "Boxes3D:centers"))
-        np.testing.assert_allclose(centers.min(axis=0), (0.0, -25.6, -2.0) + (t.anomaly_index.min(axis=0) + 0.5) * 0.2, atol=1e-5)
+        np.testing.assert_allclose(
+            centers.min(axis=0), (0.0, -25.6, -2.0) + (t.anomaly_index.min(axis=0) + 0.5) * 0.2, atol=1e-5
+        )
         # The masks are drawn as their surface; the metrics count the whole mask.
         assert len(c.column(f"{VOX}/invalid", f, "Points3D:positions")) == int(mask_surface(t.invalid).sum())
-        assert len(c.column(f"{VOX}/occluded", f, "Points3D:positions")) == int(mask_surface(t.occluded).sum())
+        assert len(c.column(f"{VOX}/occluded", f, "Points3D:positions")) == int(
+            mask_surface(t.occluded).sum()
+        )
         assert c.column("/metrics/invalid", f, "Scalars:scalars") == [float(t.invalid.sum())]
         assert c.column("/metrics/anomaly", f, "Scalars:scalars") == [float(9 * (2 + k))]
         assert c.column("/metrics/occupied", f, "Scalars:scalars") == [float(np.count_nonzero(t.raw))]
@@ -94,7 +100,9 @@ def test_scan_and_stereo_frames(tmp_path: Path) -> None:
     with RerunRecorder(path, load_label_map("stu")) as rec:
         rec.log_scan(0, pts, labels, np.eye(4))
         rec.log_scan(1, pts, None, None)
-        rec.log_stereo_frame(2, png(2), calib_stereo(), depth=depth, T_world_cam=np.eye(4), right_png_bytes=png(3), points=pts)
+        rec.log_stereo_frame(
+            2, png(2), calib_stereo(), depth=depth, T_world_cam=np.eye(4), right_png_bytes=png(3), points=pts
+        )
     c = read_rrd(path)
     ids = c.column("/world/ego/lidar/points", 0, "Points3D:class_ids")
     assert (ids.count(1), ids.count(2), ids.count(0)) == (150, 40, 10)
@@ -114,7 +122,7 @@ def test_recorder_refuses_existing_and_bad_options(tmp_path: Path) -> None:
     with pytest.raises(OutputExistsError, match="exists; rerun with --force"):
         RerunRecorder(path, lm)
     assert path.read_bytes() == b"old"
-    with pytest.raises(ConfigError, match="must end in .rrd"):
+    with pytest.raises(ConfigError, match=r"must end in \.rrd"):
         RerunRecorder(tmp_path / "x.txt", lm)
     with pytest.raises(ConfigError, match="voxel style"):
         RerunRecorder(tmp_path / "y.rrd", lm, voxel_style="blobs")
@@ -135,6 +143,8 @@ def test_rerun_cli_verifies_the_file(tmp_path: Path) -> None:
     rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     if not Path(rerun).exists():
         pytest.skip("rerun CLI not installed")
-    result = subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [rerun, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120, check=False
+    )
     assert result.returncode == 0, result.stderr
     assert "verified without error" in result.stdout + result.stderr

@@ -79,8 +79,13 @@ def test_view_stereo_folder(tmp_path: Path, run_cli) -> None:  # type: ignore[no
     code, _, err = run_cli("view", tmp_path / "kitti", "--save", rrd, "--jpeg-quality", "0")
     assert code == 0, err
     c = read_rrd(rrd)
-    for entity in ("/world/ego/cam/image", "/world/ego/cam_right/image", "/world/ego/cam/depth",
-                   "/world/ego/lidar/points", "/world/ego/cam/projected"):
+    for entity in (
+        "/world/ego/cam/image",
+        "/world/ego/cam_right/image",
+        "/world/ego/cam/depth",
+        "/world/ego/lidar/points",
+        "/world/ego/cam/projected",
+    ):
         assert c.frames(entity) == [0, 1, 2], entity
     assert c.column("/world/ego/cam/image", 1, "EncodedImage:media_type") == ["image/png"]
     assert c.column("/metrics/depth_valid_px", 0, "Scalars:scalars") == [30000.0]

@@ -14,13 +14,15 @@ from occ_ingest.view_geometry import (
     split_projection,
     voxel_set,
 )
-from tests.view.conftest import BASELINE, HEIGHT, K, TR, WIDTH, calib_stereo, poses_cam
+from tests.view.conftest import BASELINE, HEIGHT, TR, WIDTH, K, calib_stereo, poses_cam
 
 
 def test_project_point_golden() -> None:
     # LiDAR (10, 0, 0) -> camera (0, -0.1, 9.7): u = 621, v = 187.5 - 70 / 9.7.
     P = np.hstack([K, np.zeros((3, 1))])
-    proj = project_points(np.array([[10.0, 0.0, 0.0], [-5.0, 0.0, 0.0], [10.0, 40.0, 0.0]]), P, TR, WIDTH, HEIGHT)
+    proj = project_points(
+        np.array([[10.0, 0.0, 0.0], [-5.0, 0.0, 0.0], [10.0, 40.0, 0.0]]), P, TR, WIDTH, HEIGHT
+    )
     assert proj.index.tolist() == [0]  # behind the camera and outside the image are dropped
     np.testing.assert_allclose(proj.uv[0], [621.0, 187.5 - 70.0 / 9.7], atol=1e-3)
     np.testing.assert_allclose(proj.depth, [9.7], atol=1e-5)
@@ -54,7 +56,9 @@ def test_mask_surface_of_a_cube() -> None:
     assert int(mask_surface(mask).sum()) == 64 - 8
     border = np.zeros((10, 10, 10), bool)
     border[:, :, :3] = True  # touches the grid border: border voxels count as surface
-    assert int(mask_surface(border).sum()) == 10 * 10 * 3 - 8 * 8 * 1  # only z = 1 has all six neighbours inside
+    assert (
+        int(mask_surface(border).sum()) == 10 * 10 * 3 - 8 * 8 * 1
+    )  # only z = 1 has all six neighbours inside
 
 
 def test_voxel_set_centres_and_values() -> None:
