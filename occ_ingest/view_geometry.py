@@ -7,6 +7,7 @@ into frame a. All functions are pure and vectorised.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,15 +53,33 @@ def voxel_set(
 
 
 def mask_surface(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """Voxels of ``mask`` with at least one 6-neighbour outside it (or on the grid border).
+    """Voxels of an (X, Y, Z) ``mask`` with at least one 6-neighbour outside it or off the grid.
 
     Drawn as cubes, the surface of a solid region looks the same as the region from outside
     and holds far fewer voxels (O(n^2) instead of O(n^3)).
     """
-    from scipy import ndimage
+    m = np.asarray(mask, dtype=bool)
+    p = np.pad(m, 1)
+    interior = (
+        p[:-2, 1:-1, 1:-1]
+        & p[2:, 1:-1, 1:-1]
+        & p[1:-1, :-2, 1:-1]
+        & p[1:-1, 2:, 1:-1]
+        & p[1:-1, 1:-1, :-2]
+        & p[1:-1, 1:-1, 2:]
+    )
+    return m & ~interior
 
-    mask = np.asarray(mask, dtype=bool)
-    return mask & ~ndimage.binary_erosion(mask, border_value=0)
+
+def block_any(mask: NDArray[np.bool_], factor: int) -> NDArray[np.bool_]:
+    """(X/f, Y/f, Z/f) mask of the factor^3 blocks holding at least one set voxel (dims must divide)."""
+    m = np.asarray(mask, dtype=bool)
+    if factor < 1 or any(n % factor for n in m.shape):
+        raise FormatError(f"block factor {factor} does not divide mask shape {m.shape}")
+    out = np.zeros(tuple(n // factor for n in m.shape), dtype=bool)
+    for dx, dy, dz in itertools.product(range(factor), repeat=3):
+        out |= m[dx::factor, dy::factor, dz::factor]
+    return out
 
 
 def lidar_poses_from_kitti(
@@ -113,31 +132,30 @@ def project_points(
         T_cam_lidar: (4, 4) LiDAR -> camera 0 (calib ``Tr``).
         width, height: image size in pixels; points outside are dropped.
         min_depth: points closer than this (metres along the optical axis) are dropped.
-        cell_px: when > 0, keep only the nearest point per cell_px x cell_px pixel cell (a cheap
-            z-buffer: what the camera actually sees, and far fewer points).
+        cell_px: when > 0, keep only the nearest point (to 1 cm) per cell_px x cell_px pixel cell
+            (a cheap z-buffer: what the camera actually sees, and far fewer points).
 
     Returns:
-        The kept points, nearest first when ``cell_px`` > 0, else in input order.
+        The kept points: in input order, or in pixel-cell order when ``cell_px`` > 0.
     """
     xyz = np.asarray(points, dtype=np.float64)[:, :3]
     M = np.asarray(P, dtype=np.float64) @ np.asarray(T_cam_lidar, dtype=np.float64)
-    h = xyz @ M[:, :3].T + M[:, 3]
-    depth = h[:, 2]
-    front = depth > min_depth
-    uv = np.full((xyz.shape[0], 2), -1.0)
-    uv[front] = h[front, :2] / depth[front, None]
-    keep = front & (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
-    index = np.flatnonzero(keep)
+    # A contiguous right operand keeps numpy on its fast matmul path.
+    h = xyz @ np.ascontiguousarray(M[:, :3].T) + M[:, 3]
+    index = np.flatnonzero(h[:, 2] > min_depth)
+    depth = h[index, 2]
+    uv = h[index, :2] / depth[:, None]
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+    index, depth, uv = index[inside], depth[inside], uv[inside]
     if cell_px > 0 and index.size:
+        # One int64 sort key: pixel cell in the high bits, depth in centimetres in the low 24 bits.
         cells_x = (width + cell_px - 1) // cell_px
-        cell = (uv[index, 1] // cell_px).astype(np.int64) * cells_x + (uv[index, 0] // cell_px).astype(
-            np.int64
-        )
-        order = np.lexsort((depth[index], cell))
+        cell = (uv[:, 1] // cell_px).astype(np.int64) * cells_x + (uv[:, 0] // cell_px).astype(np.int64)
+        key = (cell << 24) | np.minimum(depth * 100.0, (1 << 24) - 1).astype(np.int64)
+        order = np.argsort(key)
+        sorted_cell = cell[order]
         first = np.ones(order.size, dtype=bool)
-        first[1:] = cell[order[1:]] != cell[order[:-1]]
-        index = index[order[first]]
-        index = index[np.argsort(depth[index], kind="stable")]
-    return Projection(
-        uv=uv[index].astype(np.float32), depth=depth[index].astype(np.float32), index=index.astype(np.int64)
-    )
+        first[1:] = sorted_cell[1:] != sorted_cell[:-1]
+        keep = order[first]
+        index, depth, uv = index[keep], depth[keep], uv[keep]
+    return Projection(uv=uv.astype(np.float32), depth=depth.astype(np.float32), index=index.astype(np.int64))

@@ -42,6 +42,7 @@ from occ_ingest.errors import ConfigError, DependencyError, FormatError, OutputE
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import EMPTY_LABEL, IGNORE_LABEL, LabelMap
 from occ_ingest.view_geometry import (
+    block_any,
     lidar_poses_from_kitti,
     mask_surface,
     project_points,
@@ -61,7 +62,9 @@ METRICS = "metrics"
 DESCRIPTION = "description"
 
 VOXEL_STYLES = ("points", "cubes")
-MASK_STYLES = ("surface", "all", "off")
+MASK_STYLES = ("coarse", "surface", "all", "off")
+MASK_BLOCK = 2
+"""``coarse`` masks are drawn at this many voxels per block edge (0.4 m for the default grid)."""
 INVALID_COLOR = (150, 90, 220)
 OCCLUDED_COLOR = (60, 140, 170)
 ANOMALY_BOX_COLOR = (255, 40, 40)
@@ -281,7 +284,7 @@ def log_voxel_grid(
     *,
     grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
     style: str = "points",
-    masks: str = "surface",
+    masks: str = "coarse",
 ) -> tuple[VoxelStats, NDArray[np.float32], NDArray[np.uint16]]:
     """Log one voxel frame under ``world/ego/voxels``.
 
@@ -291,7 +294,8 @@ def log_voxel_grid(
         label_map: gives the anomaly classes (also drawn as bright boxes).
         grid: geometry (voxel centres in the LiDAR frame, metres).
         style: ``points`` (spheres of voxel size, class ids) or ``cubes`` (VoxelGridMap, palette colours).
-        masks: ``surface`` (only mask voxels with a face outside the mask), ``all`` or ``off``.
+        masks: ``coarse`` (the surface of the mask in 2 x 2 x 2 blocks, drawn as 0.4 m voxels),
+            ``surface`` (mask voxels with a face outside the mask), ``all`` or ``off``.
 
     Returns:
         The counts and the occupied voxels' (N, 3) centres and (N,) class ids (for projection).
@@ -338,15 +342,22 @@ def log_voxel_grid(
         counts[name] = int(np.count_nonzero(mask_b))
         if masks == "off":
             continue
-        drawn = mask_surface(mask_b) if masks == "surface" else mask_b
-        vs = voxel_set(drawn, None, grid)
+        draw_grid = grid
+        if masks == "coarse" and all(n % MASK_BLOCK == 0 for n in grid.dims):
+            draw_grid = grid.downsampled(MASK_BLOCK)
+            drawn = mask_surface(block_any(mask_b, MASK_BLOCK))
+        elif masks == "all":
+            drawn = mask_b
+        else:
+            drawn = mask_surface(mask_b)
+        vs = voxel_set(drawn, None, draw_grid)
         _log_voxels(
             rec,
             f"{VOXELS}/{name}",
             vs.centers,
             None,
             color=color,
-            grid=grid,
+            grid=draw_grid,
             style=style,
             radius_scale=0.6,
             palette=palette,
@@ -438,7 +449,8 @@ class RerunRecorder:
         label_map: class names, colours and anomaly classes (a static AnnotationContext).
         grid: voxel grid geometry.
         voxel_style: ``points`` (default) or ``cubes``.
-        masks: how invalid/occluded voxels are drawn: ``surface`` (default), ``all``, ``off``.
+        masks: how invalid/occluded voxels are drawn: ``coarse`` (default: surface at half
+            resolution), ``surface``, ``all``, ``off``. Their counts in ``metrics/`` are always exact.
         jpeg_quality: re-encode images as JPEG of this quality (1..100, smaller files);
             None passes the PNG/JPEG bytes through unchanged.
         project: also project voxels / points into camera images.
@@ -455,7 +467,7 @@ class RerunRecorder:
         *,
         grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
         voxel_style: str = "points",
-        masks: str = "surface",
+        masks: str = "coarse",
         jpeg_quality: int | None = 85,
         project: bool = True,
         spawn: bool = False,
@@ -488,6 +500,7 @@ class RerunRecorder:
         self.project = project
         self.web_url: str | None = None
         self._state = _RecorderState()
+        self._lut = label_map.completion_lut()
         self._closed = False
         self._finished = False
         self._tmp: Path | None = None
@@ -595,9 +608,9 @@ class RerunRecorder:
         if labels.shape != self.grid.dims:
             raise FormatError(f"voxel labels shape {labels.shape}, expected {self.grid.dims}")
         if labels_are_classes:
-            classes = labels.astype(np.uint16)
+            classes = labels.astype(np.uint8, copy=False)
         else:
-            classes = self.label_map.completion_lut()[labels.astype(np.uint16)].astype(np.uint16)
+            classes = np.take(self._lut, labels.astype(np.uint16, copy=False))
         self._world(True)
         self._frame(frame_index, time_s, T_world_lidar)
         stats, centers, class_ids = log_voxel_grid(
@@ -647,7 +660,7 @@ class RerunRecorder:
         class_ids = None
         if labels is not None:
             sem = (np.asarray(labels, dtype=np.uint32) & 0xFFFF).astype(np.uint16)
-            class_ids = self.label_map.completion_lut()[sem].astype(np.uint16)
+            class_ids = np.take(self._lut, sem).astype(np.uint16)
         self._world(True)
         self._frame(frame_index, time_s, T_world_lidar)
         log_scan_points(self.rec, xyz, class_ids)

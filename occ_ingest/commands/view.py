@@ -27,7 +27,7 @@ class ViewConfig:
     spawn: bool = False
     serve: bool = False
     voxel_style: str = "points"
-    masks: str = "surface"
+    masks: str = "coarse"
     jpeg_quality: int = 85
     project: bool = True
     label_map: str | None = None
@@ -127,9 +127,10 @@ def view(
     masks: Annotated[
         str,
         typer.Option(
-            "--masks", help="Invalid/occluded voxels: 'surface' (default, small files), 'all' or 'off'."
+            "--masks",
+            help="Invalid/occluded voxels: 'coarse' (surface of 0.4 m blocks), 'surface', 'all', 'off'.",
         ),
-    ] = "surface",
+    ] = "coarse",
     jpeg_quality: Annotated[
         int,
         typer.Option("--jpeg-quality", help="Re-encode images as JPEG of this quality; 0 keeps PNG bytes."),

@@ -12,7 +12,7 @@ import pytest
 
 from occ_ingest.errors import ConfigError, OutputExistsError
 from occ_ingest.labelmap import load_label_map
-from occ_ingest.view_geometry import mask_surface
+from occ_ingest.view_geometry import block_any, mask_surface
 from occ_ingest.viewer import RerunRecorder
 from tests.view.conftest import calib_mono, calib_stereo, png, read_rrd, scan_frame, voxel_frame
 
@@ -52,11 +52,12 @@ def test_voxel_frames_read_back(tmp_path: Path) -> None:
         np.testing.assert_allclose(
             centers.min(axis=0), (0.0, -25.6, -2.0) + (t.anomaly_index.min(axis=0) + 0.5) * 0.2, atol=1e-5
         )
-        # The masks are drawn as their surface; the metrics count the whole mask.
-        assert len(c.column(f"{VOX}/invalid", f, "Points3D:positions")) == int(mask_surface(t.invalid).sum())
-        assert len(c.column(f"{VOX}/occluded", f, "Points3D:positions")) == int(
-            mask_surface(t.occluded).sum()
-        )
+        # The masks are drawn as the surface of their 2x2x2 blocks; the metrics count the whole mask.
+        for name, mask in (("invalid", t.invalid), ("occluded", t.occluded)):
+            drawn = np.asarray(c.column(f"{VOX}/{name}", f, "Points3D:positions"))
+            assert len(drawn) == int(mask_surface(block_any(mask, 2)).sum())
+            # Centres of 0.4 m blocks from the grid's min corner.
+            np.testing.assert_allclose((drawn - (0.0, -25.6, -2.0)) % 0.4, 0.2, atol=1e-4)
         assert c.column("/metrics/invalid", f, "Scalars:scalars") == [float(t.invalid.sum())]
         assert c.column("/metrics/anomaly", f, "Scalars:scalars") == [float(9 * (2 + k))]
         assert c.column("/metrics/occupied", f, "Scalars:scalars") == [float(np.count_nonzero(t.raw))]
@@ -82,6 +83,14 @@ def test_masks_all_and_cubes_and_png_passthrough(tmp_path: Path) -> None:
     assert len(c.column(f"{VOX}/invalid", 0, "VoxelGridMap:voxel_indices")) == int(t.invalid.sum())
     assert len(c.column(f"{VOX}/semantic", 0, "VoxelGridMap:voxel_indices")) == int(np.count_nonzero(t.raw))
     assert c.column("/world/ego/cam/image", 0, "EncodedImage:media_type") == ["image/png"]
+
+
+def test_masks_full_resolution_surface(tmp_path: Path) -> None:
+    path = tmp_path / "m.rrd"
+    t = _record_voxels(path, n=1, masks="surface")[0]
+    c = read_rrd(path)
+    assert len(c.column(f"{VOX}/invalid", 0, "Points3D:positions")) == int(mask_surface(t.invalid).sum())
+    assert len(c.column(f"{VOX}/occluded", 0, "Points3D:positions")) == int(mask_surface(t.occluded).sum())
 
 
 def test_masks_off(tmp_path: Path) -> None:

@@ -8,6 +8,7 @@ import pytest
 from occ_ingest.errors import CalibrationError, FormatError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID
 from occ_ingest.view_geometry import (
+    block_any,
     lidar_poses_from_kitti,
     mask_surface,
     project_points,
@@ -33,7 +34,7 @@ def test_project_keeps_nearest_per_cell() -> None:
     pts = np.array([[20.0, 0.0, 0.0], [10.0, 0.0, 0.0], [30.0, 0.0, 0.0], [10.0, -3.0, 0.0]])
     proj = project_points(pts, P, TR, WIDTH, HEIGHT, cell_px=16)
     # Points 0, 1, 2 fall in one 16 px cell: only the nearest (1) is kept, then point 3.
-    assert proj.index.tolist() == [1, 3]
+    assert sorted(proj.index.tolist()) == [1, 3]
 
 
 def test_split_projection_stereo_baseline() -> None:
@@ -59,6 +60,16 @@ def test_mask_surface_of_a_cube() -> None:
     assert (
         int(mask_surface(border).sum()) == 10 * 10 * 3 - 8 * 8 * 1
     )  # only z = 1 has all six neighbours inside
+
+
+def test_block_any() -> None:
+    mask = np.zeros((4, 4, 4), bool)
+    mask[3, 0, 1] = True
+    out = block_any(mask, 2)
+    assert out.shape == (2, 2, 2)
+    assert np.argwhere(out).tolist() == [[1, 0, 0]]
+    with pytest.raises(FormatError, match="does not divide"):
+        block_any(np.zeros((3, 4, 4), bool), 2)
 
 
 def test_voxel_set_centres_and_values() -> None:
