@@ -1,0 +1,301 @@
+"""ROS bag input (the only module importing rosbags): ROS 1 ``.bag`` (split bags), ROS 2 folders,
+bare ``.db3`` and ``.mcap`` files, read through ``rosbags.highlevel.AnyReader``, streaming.
+
+Also finds the stereo topics of a recording (ZED wrapper names of ROS 1, ROS 2 < 5.1 and >= 5.1,
+and generic ``left``/``right`` names) and raises one clear error listing the image topics, types
+and message counts when no (or more than one) pair matches.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from occ_ingest.errors import FormatError, InputError
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
+TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """One topic of a bag: name, message type (ROS 2 style) and message count."""
+
+    topic: str
+    msgtype: str
+    count: int
+
+
+@dataclass(frozen=True)
+class StereoTopics:
+    """The topics a stereo conversion reads (``None`` when absent)."""
+
+    left: str
+    right: str
+    left_info: str | None = None
+    right_info: str | None = None
+    depth: str | None = None
+    odometry: str | None = None
+
+
+def _expand_paths(paths: Sequence[Path]) -> list[Path]:
+    if not paths:
+        raise InputError("no bag given")
+    out: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.exists():
+            raise InputError(f"{path}: bag not found")
+        if path.is_dir() and not (path / "metadata.yaml").exists():
+            bags = sorted(path.glob("*.bag"))
+            if not bags:
+                raise InputError(
+                    f"{path}: folder has neither a ROS 2 metadata.yaml nor ROS 1 .bag files"
+                )
+            out.extend(bags)
+            continue
+        if path.is_file() and path.suffix not in (".bag", ".db3", ".mcap"):
+            raise InputError(f"{path}: expected a ROS 1 .bag, a ROS 2 bag folder, a .db3 or a .mcap file")
+        out.append(path)
+    kinds = {p.suffix == ".bag" for p in out}
+    if len(kinds) > 1:
+        raise InputError("cannot mix ROS 1 .bag files and ROS 2 bags: " + ", ".join(map(str, out)))
+    return out
+
+
+class BagSource:
+    """An open recording. Use as a context manager::
+
+        with BagSource([Path("run.bag")]) as bag:
+            topics = bag.find_stereo_topics()
+            for topic, t_ns, msg in bag.messages([topics.left, topics.right]):
+                ...
+    """
+
+    def __init__(self, paths: Sequence[Path]) -> None:
+        self.paths = _expand_paths(paths)
+        self._reader: Any = None
+        self.label = ", ".join(str(p) for p in self.paths)
+
+    def __enter__(self) -> BagSource:
+        from rosbags.highlevel import AnyReader, AnyReaderError
+        from rosbags.typesys import Stores, get_typestore
+
+        is_ros1 = all(p.suffix == ".bag" for p in self.paths)
+        store = get_typestore(Stores.ROS1_NOETIC if is_ros1 else Stores.ROS2_HUMBLE)
+        try:
+            reader = AnyReader(self.paths, default_typestore=store)
+            reader.open()
+        except (AnyReaderError, OSError, ValueError, KeyError, IndexError) as err:
+            detail = " ".join(str(err).split()) or type(err).__name__
+            raise FormatError(
+                f"{self.label}: cannot read the bag ({detail}); truncated or unindexed bags must be "
+                "repaired first (ROS 1: rosbag reindex; ROS 2: ros2 bag reindex)"
+            ) from err
+        self._reader = reader
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    @property
+    def reader(self) -> Any:
+        if self._reader is None:
+            raise RuntimeError("BagSource is not open")
+        return self._reader
+
+    @property
+    def is_ros1(self) -> bool:
+        return not self.reader.is2
+
+    @property
+    def start_time_ns(self) -> int:
+        return int(self.reader.start_time)
+
+    def topics(self) -> list[TopicSummary]:
+        """All topics with type and message count, sorted by name."""
+        return sorted(
+            (TopicSummary(name, info.msgtype or "?", int(info.msgcount)) for name, info in self.reader.topics.items()),
+            key=lambda t: t.topic,
+        )
+
+    def topic_type(self, topic: str) -> str:
+        for summary in self.topics():
+            if summary.topic == topic:
+                return summary.msgtype
+        raise InputError(f"{self.label}: topic {topic!r} not found; {describe_topics(self.topics())}")
+
+    def messages(self, topics: Sequence[str]) -> Iterator[tuple[str, int, Any]]:
+        """Stream ``(topic, bag_time_ns, message)`` of ``topics`` in bag-time order.
+
+        Raises:
+            FormatError: the bag is corrupt or truncated part-way.
+        """
+        from rosbags.highlevel import AnyReaderError
+
+        wanted = set(topics)
+        connections = [c for c in self.reader.connections if c.topic in wanted]
+        try:
+            for connection, timestamp, raw in self.reader.messages(connections=connections):
+                yield connection.topic, int(timestamp), self.reader.deserialize(raw, connection.msgtype)
+        except (AnyReaderError, OSError, ValueError, KeyError, IndexError, AssertionError) as err:
+            detail = " ".join(str(err).split()) or type(err).__name__
+            raise FormatError(f"{self.label}: bag is corrupt or truncated while reading ({detail})") from err
+
+    def first_message(self, topic: str) -> Any | None:
+        """The first message of ``topic`` (None when it has none)."""
+        for _, _, msg in self.messages([topic]):
+            return msg
+        return None
+
+    def find_stereo_topics(
+        self, left: str | None = None, right: str | None = None, depth: str | None = None
+    ) -> StereoTopics:
+        """Discover (or check the given) stereo topics; see :func:`find_stereo_topics`."""
+        return find_stereo_topics(self.topics(), left=left, right=right, depth=depth, source=self.label)
+
+
+def describe_topics(topics: Sequence[TopicSummary]) -> str:
+    """One-line listing of image topics (or, when there are none, of all topics)."""
+    images = [t for t in topics if t.msgtype in IMAGE_TYPES]
+    if images:
+        listing = "; ".join(f"{t.topic} ({t.msgtype}, {t.count} msgs)" for t in images)
+        return f"image topics found: {listing}"
+    listing = "; ".join(f"{t.topic} ({t.msgtype}, {t.count} msgs)" for t in topics) or "none"
+    return f"no image topics; topics found: {listing}"
+
+
+# Ordered by preference: rectified colour first, then raw, then gray; compressed last.
+_ZED_PAIRS = (
+    ("left/image_rect_color", "right/image_rect_color"),
+    ("left/color/rect/image", "right/color/rect/image"),
+    ("left_raw/image_raw_color", "right_raw/image_raw_color"),
+    ("left/color/raw/image", "right/color/raw/image"),
+    ("left/image_rect_gray", "right/image_rect_gray"),
+    ("left_gray/image_rect_gray", "right_gray/image_rect_gray"),
+    ("left/gray/rect/image", "right/gray/rect/image"),
+    ("left_raw/image_raw_gray", "right_raw/image_raw_gray"),
+    ("left/gray/raw/image", "right/gray/raw/image"),
+)
+_ZED_DEPTH = ("depth/depth_registered",)
+
+
+def _swap_side(topic: str) -> str | None:
+    """The right-hand twin of a left topic name (``left`` -> ``right`` as a path word), if any."""
+    swapped, count = re.subn(r"(?<![A-Za-z])left(?![a-z])", "right", topic)
+    if count == 0:
+        swapped, count = re.subn(r"(?<![A-Za-z])Left(?![a-z])", "Right", topic)
+    return swapped if count else None
+
+
+def camera_info_topic(image_topic: str, topics: Sequence[TopicSummary]) -> str | None:
+    """The CameraInfo topic belonging to an image topic (image_transport sibling ``camera_info``)."""
+    infos = {t.topic for t in topics if t.msgtype == CAMERA_INFO_TYPE}
+    base = image_topic.removesuffix("/compressed").removesuffix("/compressedDepth")
+    candidates = [
+        base + "/camera_info",
+        base.rsplit("/", 1)[0] + "/camera_info",
+        base.rsplit("/", 2)[0] + "/camera_info",
+    ]
+    for candidate in candidates:
+        if candidate in infos:
+            return candidate
+    return None
+
+
+def find_stereo_topics(
+    topics: Sequence[TopicSummary],
+    *,
+    left: str | None = None,
+    right: str | None = None,
+    depth: str | None = None,
+    source: str = "bag",
+) -> StereoTopics:
+    """Pick the left/right image topics (plus camera_info, depth and odometry siblings).
+
+    ``left``/``right`` override the search (both or neither; ``right`` is derived from ``left`` by
+    swapping the word left). ``depth`` is a depth image topic or ``None`` (a ZED depth topic in the
+    same namespace is reported but only used when asked for).
+
+    Raises:
+        InputError: no or several candidate pairs, or given topics missing / not images.
+    """
+    by_name = {t.topic: t for t in topics}
+    images = {t.topic for t in topics if t.msgtype in IMAGE_TYPES}
+    if left is not None or right is not None:
+        if left is None:
+            raise InputError("--right needs --left too")
+        right = right or _swap_side(left)
+        for name in (left, right):
+            if name is None or name not in images:
+                raise InputError(
+                    f"{source}: {name!r} is not an image topic of the bag; {describe_topics(topics)}"
+                )
+        pairs = [(left, right)]
+    else:
+        pairs = _candidate_pairs(images)
+        if len(pairs) != 1:
+            what = "no stereo image pair found" if not pairs else "several stereo pairs match"
+            listed = (
+                ""
+                if not pairs
+                else " (candidates: " + ", ".join(f"{a} + {b}" for a, b in pairs) + ")"
+            )
+            raise InputError(
+                f"{source}: {what}{listed}; pass --left and --right; {describe_topics(topics)}"
+            )
+    left_topic, right_topic = pairs[0]
+    assert right_topic is not None
+    if depth is not None and (depth not in by_name or by_name[depth].msgtype not in IMAGE_TYPES):
+        raise InputError(f"{source}: depth topic {depth!r} is not an image topic; {describe_topics(topics)}")
+    odometry = [t.topic for t in topics if t.msgtype == ODOMETRY_TYPE]
+    return StereoTopics(
+        left=left_topic,
+        right=right_topic,
+        left_info=camera_info_topic(left_topic, topics),
+        right_info=camera_info_topic(right_topic, topics),
+        depth=depth,
+        odometry=odometry[0] if len(odometry) == 1 else None,
+    )
+
+
+def zed_depth_topic(left_topic: str, topics: Sequence[TopicSummary]) -> str | None:
+    """The ZED depth topic in the namespace of ``left_topic`` (``.../zed_node/depth/depth_registered``)."""
+    names = {t.topic for t in topics if t.msgtype in IMAGE_TYPES}
+    namespace = left_topic.split("/left", 1)[0]
+    for suffix in _ZED_DEPTH:
+        for candidate in (f"{namespace}/{suffix}", f"{namespace}/{suffix}/compressedDepth"):
+            if candidate in names:
+                return candidate
+    return None
+
+
+def _candidate_pairs(images: set[str]) -> list[tuple[str, str]]:
+    """Stereo pairs among image topics: ZED names first (best kind only), else generic left/right."""
+    raw_only = {t for t in images if not t.endswith(("/compressed", "/compressedDepth"))}
+    for pool in (raw_only, images):
+        for left_suffix, right_suffix in _ZED_PAIRS:
+            found = []
+            for topic in sorted(pool):
+                for tail in ("", "/compressed"):
+                    if topic.endswith("/" + left_suffix + tail):
+                        twin = topic[: -len(left_suffix + tail)] + right_suffix + tail
+                        if twin in pool:
+                            found.append((topic, twin))
+            if found:
+                return found
+        generic = []
+        for topic in sorted(pool):
+            twin = _swap_side(topic)
+            if twin is not None and twin != topic and twin in pool and "depth" not in topic.lower():
+                generic.append((topic, twin))
+        if generic:
+            return generic
+    return []
