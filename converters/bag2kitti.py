@@ -1,0 +1,414 @@
+"""ROS 1 / ROS 2 stereo bag -> KITTI stereo sequence folder (see :mod:`converters.kitti_stereo`).
+
+One streaming pass over the image (and depth / odometry) topics: frames are paired by
+``header.stamp`` and handed to a bounded thread pool that decodes, rectifies, computes depth and
+writes PNGs, so memory stays at a few frames whatever the bag's length.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from converters.kitti_stereo import KittiStereoWriter, check_output, sequence_dir
+from converters.ros_image import decode_any, depth_to_metres
+from converters.rosbag_source import TF_TYPES, BagSource, StereoTopics
+from converters.stereo_geometry import FramePipeline, StereoGeometry, build_geometry
+from converters.stereo_pairing import PairingStats, StereoPairer
+from occ_ingest.errors import CalibrationError, ConfigError, InputError
+
+F64 = NDArray[np.float64]
+LIDAR_FRAME_PATTERN = re.compile(r"velodyne|lidar|os_sensor|os_lidar|ouster|livox|hesai|rslidar|pandar", re.I)
+Progress = Callable[[int, int], None]
+
+
+def parse_duration_ns(text: str) -> int:
+    """``5ms`` / ``500us`` / ``0.005s`` / ``5000000ns`` (bare numbers are milliseconds) -> ns."""
+    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*(ns|us|ms|s)?\s*", str(text))
+    if not match:
+        raise ConfigError(f"--max-dt {text!r}: expected a duration such as 5ms, 500us or 0.005s")
+    scale = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000, None: 1_000_000}[match.group(2)]
+    return round(float(match.group(1)) * scale)
+
+
+def parse_size(text: str | None) -> tuple[int, int] | None:
+    """``1280x720`` -> (1280, 720); None stays None."""
+    if text is None:
+        return None
+    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not match or int(match.group(1)) <= 0 or int(match.group(2)) <= 0:
+        raise ConfigError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720")
+    return int(match.group(1)), int(match.group(2))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Bag2KittiConfig:
+    """Options of ``occ-ingest bag2kitti`` (see its --help).
+
+    ``depth`` is ``none``, ``sgbm`` or a depth image topic; ``lidar_name`` names the pseudo-LiDAR
+    folder ``sequences_<lidar_name>_lidar`` (default ``sgbm`` for SGBM, ``depth`` for a topic).
+    """
+
+    seq: str = "00"
+    left: str | None = None
+    right: str | None = None
+    rectify: str = "auto"
+    size: tuple[int, int] | None = None
+    max_dt_ns: int = 5_000_000
+    depth: str = "none"
+    every: int = 1
+    alpha: float = 0.0
+    lidar_frame: str | None = None
+    lidar_name: str | None = None
+    max_depth_m: float = 80.0
+    workers: int = 2
+    png_compression: int = 1
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[A-Za-z0-9_-]+", self.seq):
+            raise ConfigError(f"--seq {self.seq!r}: use letters, digits, '-' or '_' (e.g. 00)")
+        if self.rectify not in ("auto", "on", "off"):
+            raise ConfigError(f"--rectify must be auto, on or off, got {self.rectify!r}")
+        if self.max_dt_ns < 0:
+            raise ConfigError(f"--max-dt must be >= 0, got {self.max_dt_ns} ns")
+        if self.every < 1:
+            raise ConfigError(f"--every must be >= 1, got {self.every}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ConfigError(f"--alpha must be in [0, 1], got {self.alpha}")
+        if not self.depth:
+            raise ConfigError("--depth must be none, sgbm or a depth topic")
+        if self.workers < 0:
+            raise ConfigError(f"--workers must be >= 0, got {self.workers}")
+        if not 0 <= self.png_compression <= 9:
+            raise ConfigError(f"PNG compression must be 0..9, got {self.png_compression}")
+        if self.lidar_name is not None and not re.fullmatch(r"[A-Za-z0-9]+", self.lidar_name):
+            raise ConfigError(f"--lidar-name {self.lidar_name!r}: use letters and digits only")
+        if self.max_depth_m <= 0:
+            raise ConfigError(f"--max-depth must be positive, got {self.max_depth_m}")
+
+    @property
+    def depth_mode(self) -> str:
+        return self.depth if self.depth in ("none", "sgbm") else "topic"
+
+    @property
+    def resolved_lidar_name(self) -> str | None:
+        if self.depth_mode == "none":
+            return None
+        return self.lidar_name or ("sgbm" if self.depth_mode == "sgbm" else "depth")
+
+
+@dataclass
+class Bag2KittiResult:
+    """What a conversion did (also recorded in the manifest)."""
+
+    sequence_dir: Path
+    frames: int
+    topics: StereoTopics
+    pairing: PairingStats
+    geometry: StereoGeometry
+    poses_source: str | None
+    lidar_source: str | None
+    skipped: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+def _stamp_ns(msg: Any) -> int:
+    stamp = msg.header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _collect_tf(bag: BagSource) -> tuple[list[Any], list[Any]]:
+    """(static, dynamic) transforms of the bag (calib.ros.Transform lists)."""
+    from calib.ros import transforms_from_msg
+
+    static: list[Any] = []
+    dynamic: list[Any] = []
+    tf_topics = [t for t in bag.topics() if t.msgtype in TF_TYPES]
+    for summary in tf_topics:
+        target = static if summary.topic.endswith("tf_static") else dynamic
+        if target is dynamic and summary.count > 10_000:
+            continue  # only used as a fallback for extrinsics
+        for _, _, msg in bag.messages([summary.topic]):
+            target.extend(transforms_from_msg(msg, f"{bag.label} {summary.topic}"))
+    return static, dynamic
+
+
+def _camera(bag: BagSource, info_topic: str | None, image_topic: str, image_size: tuple[int, int]) -> Any:
+    from calib.ros import camera_model_from_msg
+
+    if info_topic is None:
+        raise CalibrationError(
+            f"{bag.label}: no camera_info topic found next to {image_topic}; a CameraInfo (sensor_msgs/"
+            "CameraInfo) per image topic is needed"
+        )
+    msg = bag.first_message(info_topic)
+    if msg is None:
+        raise CalibrationError(f"{bag.label}: camera_info topic {info_topic} has no messages")
+    camera = camera_model_from_msg(msg, f"{bag.label} {info_topic}")
+    if camera.size != image_size:
+        raise CalibrationError(
+            f"{bag.label}: {info_topic} is for {camera.width}x{camera.height} images but {image_topic} "
+            f"has {image_size[0]}x{image_size[1]} images"
+        )
+    return camera
+
+
+def _first_image(bag: BagSource, topic: str) -> Any:
+    msg = bag.first_message(topic)
+    if msg is None:
+        raise InputError(f"{bag.label}: image topic {topic} has no messages")
+    return msg
+
+
+def _image_size(msg: Any, topic: str) -> tuple[int, int]:
+    if hasattr(msg, "width"):
+        return int(msg.width), int(msg.height)
+    image = decode_any(msg, topic)
+    return int(image.shape[1]), int(image.shape[0])
+
+
+def _extrinsics(transforms: list[Any], left_frame: str, right_frame: str) -> F64 | None:
+    from calib.ros import tf_chain
+
+    if not left_frame or not right_frame or left_frame == right_frame or not transforms:
+        return None
+    try:
+        T: F64 = tf_chain(transforms, right_frame, left_frame)
+    except CalibrationError:
+        return None
+    return T
+
+
+def _lidar_T(
+    transforms: list[Any], left_frame: str, geometry: StereoGeometry, lidar_frame: str | None
+) -> tuple[F64 | None, str | None]:
+    """(Tr = LiDAR -> rectified camera 0, lidar frame) when a LiDAR frame is in TF."""
+    from calib.ros import tf_chain
+
+    frames = {t.child for t in transforms} | {t.parent for t in transforms}
+    candidates = [lidar_frame] if lidar_frame else sorted(f for f in frames if LIDAR_FRAME_PATTERN.search(f))
+    if lidar_frame and lidar_frame not in frames:
+        raise CalibrationError(f"--lidar-frame {lidar_frame!r} is not in the bag's TF; frames: {sorted(frames)}")
+    for frame in candidates:
+        try:
+            T_left_lidar = tf_chain(transforms, left_frame, frame)
+        except CalibrationError:
+            continue
+        return geometry.T_rect_left @ T_left_lidar, frame
+    return None, None
+
+
+def _odometry_poses(
+    odom: list[tuple[int, F64]],
+    stamps: Sequence[int],
+    child_frame: str,
+    left_frame: str,
+    transforms: list[Any],
+    geometry: StereoGeometry,
+) -> tuple[F64 | None, str]:
+    """KITTI poses of the rectified camera 0 at ``stamps`` from odometry (odom <- child) samples."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from calib.ros import tf_chain
+
+    if len(odom) < 2:
+        return None, "fewer than 2 odometry messages"
+    try:
+        T_child_cam = tf_chain(transforms, child_frame, left_frame) if child_frame != left_frame else np.eye(4)
+    except CalibrationError:
+        return None, f"no TF from the odometry frame {child_frame!r} to the camera frame {left_frame!r}"
+    odom = sorted(odom, key=lambda item: item[0])
+    times = np.array([t for t, _ in odom], dtype=np.int64)
+    poses = np.stack([T for _, T in odom])
+    query = np.asarray(stamps, dtype=np.int64)
+    if query[0] < times[0] - 50_000_000 or query[-1] > times[-1] + 50_000_000:
+        return None, "odometry does not cover the image time span"
+    rel = ((np.clip(query, times[0], times[-1]) - times[0]) / 1e9).astype(np.float64)
+    knots = ((times - times[0]) / 1e9).astype(np.float64)
+    slerp = Slerp(knots, Rotation.from_matrix(poses[:, :3, :3]))
+    T_odom_child = np.tile(np.eye(4), (len(query), 1, 1))
+    T_odom_child[:, :3, :3] = slerp(rel).as_matrix()
+    for axis in range(3):
+        T_odom_child[:, axis, 3] = np.interp(rel, knots, poses[:, axis, 3])
+    T_rect_cam = geometry.T_rect_left
+    T_odom_rect = T_odom_child @ T_child_cam @ np.linalg.inv(T_rect_cam)
+    first_inv = np.linalg.inv(T_odom_rect[0])
+    return np.einsum("ij,njk->nik", first_inv, T_odom_rect), "odometry"
+
+
+def _odom_sample(msg: Any) -> tuple[str, F64]:
+    from calib.transforms import make_T, quat_to_matrix
+
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    R = quat_to_matrix(float(q.x), float(q.y), float(q.z), float(q.w), source="odometry")
+    return str(msg.child_frame_id).lstrip("/"), make_T(R, [float(p.x), float(p.y), float(p.z)])
+
+
+def convert_bag(
+    bags: Sequence[Path],
+    out: Path,
+    config: Bag2KittiConfig,
+    *,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> Bag2KittiResult:
+    """Convert a stereo recording to ``out/sequences/<seq>`` (and the pseudo-LiDAR folder).
+
+    Raises:
+        InputError / FormatError: unreadable, truncated bag or topics not found (message lists them).
+        CalibrationError: camera_info missing, not matching the images, or no stereo extrinsics.
+        OutputExistsError: the output exists with other options and ``force`` is False.
+    """
+    with BagSource(bags) as bag:
+        depth_topic = config.depth if config.depth_mode == "topic" else None
+        topics = bag.find_stereo_topics(config.left, config.right, depth_topic)
+        inputs = {
+            "bags": [str(p) for p in bag.paths],
+            "sizes": [p.stat().st_size if p.is_file() else None for p in bag.paths],
+        }
+        existing = check_output(out, config.seq, config, inputs, force)
+        first_left = _first_image(bag, topics.left)
+        first_right = _first_image(bag, topics.right)
+        size_left = _image_size(first_left, topics.left)
+        size_right = _image_size(first_right, topics.right)
+        if size_left != size_right:
+            raise InputError(
+                f"{bag.label}: left images are {size_left[0]}x{size_left[1]}, right {size_right[0]}x{size_right[1]}"
+            )
+        left_cam = _camera(bag, topics.left_info, topics.left, size_left)
+        right_cam = _camera(bag, topics.right_info, topics.right, size_right)
+        static_tf, dynamic_tf = _collect_tf(bag)
+        transforms = static_tf + dynamic_tf
+        left_frame = str(first_left.header.frame_id).lstrip("/")
+        right_frame = str(first_right.header.frame_id).lstrip("/")
+        T_right_left = _extrinsics(transforms, left_frame, right_frame)
+        geometry = build_geometry(
+            left_cam, right_cam, T_right_left, rectify=config.rectify, size=config.size, alpha=config.alpha
+        )
+        T_cam0_lidar, lidar_frame = _lidar_T(transforms, left_frame, geometry, config.lidar_frame)
+        calib = geometry.kitti_calib(T_cam0_lidar)
+        if existing:
+            seq_dir = sequence_dir(out, config.seq)
+            return Bag2KittiResult(
+                seq_dir, 0, topics, PairingStats(), geometry, None, None, skipped=True,
+                notes=["identical output exists; nothing done"],
+            )
+
+        read_topics = [topics.left, topics.right]
+        if depth_topic:
+            read_topics.append(depth_topic)
+        if topics.odometry:
+            read_topics.append(topics.odometry)
+        total = min(
+            (t.count for t in bag.topics() if t.topic in (topics.left, topics.right)), default=0
+        ) // config.every
+        pairer: StereoPairer[Any] = StereoPairer(config.max_dt_ns)
+        depth_buffer: deque[tuple[int, Any]] = deque(maxlen=16)
+        odom: list[tuple[int, F64]] = []
+        odom_child = ""
+        stamps: list[int] = []
+        zero_stamps = 0
+        lidar_name = config.resolved_lidar_name
+        notes: list[str] = []
+
+        def loader(left_msg: Any, right_msg: Any, depth_msg: Any) -> Callable[[], tuple[Any, Any, Any]]:
+            def load() -> tuple[Any, Any, Any]:
+                left_img = decode_any(left_msg, topics.left)
+                right_img = decode_any(right_msg, topics.right)
+                depth = None
+                if depth_msg is not None:
+                    depth = depth_to_metres(decode_any(depth_msg, depth_topic or "depth"))
+                return left_img, right_img, depth
+
+            return load
+
+        with KittiStereoWriter(
+            out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression
+        ) as writer:
+            pipeline = FramePipeline(
+                geometry,
+                writer,
+                T_cam0_lidar=calib.T_cam_lidar,
+                depth=config.depth_mode,
+                max_depth_m=config.max_depth_m,
+                workers=config.workers,
+            )
+            pair_index = 0
+
+            def handle(pairs: list[tuple[int, int, Any, Any]]) -> None:
+                nonlocal pair_index
+                for stamp_l, _stamp_r, left_msg, right_msg in pairs:
+                    keep = pair_index % config.every == 0
+                    pair_index += 1
+                    if not keep:
+                        continue
+                    depth_msg = None
+                    if depth_topic:
+                        near = [(abs(s - stamp_l), m) for s, m in depth_buffer if abs(s - stamp_l) <= config.max_dt_ns]
+                        depth_msg = min(near, key=lambda item: item[0])[1] if near else None
+                    pipeline.submit(len(stamps), loader(left_msg, right_msg, depth_msg))
+                    stamps.append(stamp_l)
+                    if progress is not None:
+                        progress(len(stamps), total)
+
+            with pipeline:
+                for topic, bag_time, msg in bag.messages(read_topics):
+                    if topic == topics.odometry:
+                        odom_child, T = _odom_sample(msg)
+                        odom.append((_stamp_ns(msg) or bag_time, T))
+                        continue
+                    stamp = _stamp_ns(msg)
+                    if stamp == 0:
+                        zero_stamps += 1
+                        stamp = bag_time
+                    if topic == depth_topic:
+                        depth_buffer.append((stamp, msg))
+                        continue
+                    side = "left" if topic == topics.left else "right"
+                    handle(pairer.push(side, stamp, msg))
+                handle(pairer.flush())
+                pipeline.close()
+            if not stamps:
+                raise InputError(
+                    f"{bag.label}: no left/right pairs within --max-dt {config.max_dt_ns / 1e6:g} ms "
+                    f"({pairer.stats.summary()})"
+                )
+            poses, poses_source = None, None
+            if topics.odometry:
+                poses, why = _odometry_poses(odom, stamps, odom_child, left_frame, transforms, geometry)
+                poses_source = topics.odometry if poses is not None else None
+                if poses is None:
+                    notes.append(f"poses.txt not written: {why}")
+            if zero_stamps:
+                notes.append(f"{zero_stamps} messages had a zero header.stamp; their bag time was used")
+            if pipeline.missing_depth:
+                notes.append(f"{pipeline.missing_depth} pairs had no depth message within --max-dt")
+            times = (np.asarray(stamps, dtype=np.int64) - stamps[0]) / 1e9
+            lidar_source = None if lidar_name is None else (config.depth if depth_topic else "sgbm")
+            seq_dir = writer.commit(
+                calib=calib,
+                times_s=times,
+                poses=poses,
+                command="bag2kitti",
+                config=config,
+                inputs=inputs,
+                topics=topics,
+                pairing=pairer.stats,
+                geometry=geometry.describe(),
+                tr_source=f"TF {lidar_frame} -> {left_frame}" if lidar_frame else "virtual velodyne (x fwd, y left, z up)",
+                poses_source=poses_source,
+                pseudo_lidar={"source": lidar_source, "folder": f"sequences_{lidar_name}_lidar"} if lidar_name else None,
+                first_stamp_ns=stamps[0],
+                stamps_ns=stamps,
+                notes=notes,
+            )
+        return Bag2KittiResult(
+            seq_dir, len(stamps), topics, pairer.stats, geometry, poses_source, lidar_source, notes=notes
+        )

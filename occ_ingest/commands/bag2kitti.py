@@ -1,0 +1,99 @@
+"""``occ-ingest bag2kitti BAG... --out DIR``: ROS 1 / ROS 2 stereo bag to a KITTI stereo folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+
+def bag2kitti(
+    bags: Annotated[
+        list[Path],
+        typer.Argument(
+            help="ROS 1 .bag (several for a split bag), ROS 2 bag folder, .db3 or .mcap file.",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/sequences/<seq>/...).")],
+    seq: Annotated[str, typer.Option(help="Sequence name.")] = "00",
+    left: Annotated[
+        str | None, typer.Option(help="Left image topic (default: found automatically, ZED or */left/*).")
+    ] = None,
+    right: Annotated[str | None, typer.Option(help="Right image topic (default: --left with left -> right).")] = None,
+    rectify: Annotated[
+        str, typer.Option(help="auto: pass already-rectified streams through, rectify raw ones; on; off.")
+    ] = "auto",
+    size: Annotated[
+        str | None, typer.Option(help="Output size WxH (uniform scaling only; default: input size).")
+    ] = None,
+    max_dt: Annotated[str, typer.Option(help="Max left/right header.stamp difference (5ms, 500us, 0.01s).")] = "5ms",
+    depth: Annotated[
+        str, typer.Option(help="none, sgbm (OpenCV stereo matching) or a depth image topic (32FC1 m / 16UC1 mm).")
+    ] = "none",
+    every: Annotated[int, typer.Option(help="Keep every N-th pair.")] = 1,
+    alpha: Annotated[float, typer.Option(help="Rectification zoom: 0 valid pixels only, 1 all source pixels.")] = 0.0,
+    lidar_frame: Annotated[
+        str | None, typer.Option(help="TF frame of a LiDAR for Tr (default: found by name in TF).")
+    ] = None,
+    lidar_name: Annotated[
+        str | None, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar (default sgbm / depth).")
+    ] = None,
+    max_depth: Annotated[float, typer.Option(help="Depth beyond this many metres is invalid.")] = 80.0,
+    workers: Annotated[int, typer.Option(help="Worker threads for decode/rectify/encode (0: inline).")] = 2,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing different output.")] = False,
+) -> int:
+    """Convert a stereo ROS bag (zed-ros-wrapper, zed-ros2-wrapper or any left/right camera pair)
+    into a KITTI stereo folder.
+
+    Writes DIR/sequences/<seq>/image_2, image_3 (rectified PNGs), calib.txt (P0..P3 of the rectified,
+    resized geometry; Tr = LiDAR -> camera 0 from TF, else a virtual velodyne x forward, y left,
+    z up at the camera), times.txt (seconds from the first pair), poses.txt (from an Odometry
+    topic + TF, camera-0 KITTI convention), manifest.json; with --depth also depth/NNNNNN.png
+    (uint16 mm) and DIR/sequences_<name>_lidar/<seq>/NNNNNN.bin (float32 x, y, z, 1 in the Tr
+    frame, inside the occupancy volume). Left and right are paired by header.stamp within --max-dt.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from converters.bag2kitti import Bag2KittiConfig, convert_bag, parse_duration_ns, parse_size
+
+    config = Bag2KittiConfig(
+        seq=seq,
+        left=left,
+        right=right,
+        rectify=rectify,
+        size=parse_size(size),
+        max_dt_ns=parse_duration_ns(max_dt),
+        depth=depth,
+        every=every,
+        alpha=alpha,
+        lidar_frame=lidar_frame,
+        lidar_name=lidar_name,
+        max_depth_m=max_depth,
+        workers=workers,
+    )
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("bag2kitti"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console
+    ) as bar:
+        task = bar.add_task("pairs", total=None)
+        result = convert_bag(
+            bags, out, config, force=force, progress=lambda done, total: bar.update(task, completed=done, total=total)
+        )
+    if result.skipped:
+        console.print(f"{result.sequence_dir}: identical output exists, nothing to do")
+        return 0
+    console.print(f"{result.sequence_dir}: {result.frames} frames ({result.geometry.mode}, "
+                  f"{result.geometry.size[0]}x{result.geometry.size[1]}, baseline {result.geometry.baseline_m:.4f} m)")
+    console.print(f"topics: {result.topics.left} + {result.topics.right}", markup=False, highlight=False)
+    console.print(result.pairing.summary(), markup=False, highlight=False)
+    for note in result.notes:
+        console.print(f"note: {note}", markup=False, highlight=False)
+    return 0
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``bag2kitti`` to the app."""
+    app.command("bag2kitti")(bag2kitti)

@@ -1,0 +1,82 @@
+"""``occ-ingest zed2kitti SOURCE --calib SN.conf --out DIR``: ZED side-by-side video or live camera."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+
+def zed2kitti(
+    source: Annotated[
+        str, typer.Argument(help="Side-by-side video file, or a camera index (0) / device (/dev/video0).")
+    ],
+    calib: Annotated[Path, typer.Option("--calib", help="ZED factory calibration SN<serial>.conf.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/sequences/<seq>/...).")],
+    seq: Annotated[str, typer.Option(help="Sequence name.")] = "00",
+    resolution: Annotated[
+        str | None, typer.Option(help="2K, HD1080, HD720 or VGA (default: from the frame width).")
+    ] = None,
+    frames: Annotated[int | None, typer.Option(help="Stop after N frames.")] = None,
+    duration: Annotated[float | None, typer.Option(help="Stop after S seconds.")] = None,
+    fps: Annotated[
+        float | None, typer.Option(help="Frame rate to request from a camera; for files, keep at most F per second.")
+    ] = None,
+    size: Annotated[str | None, typer.Option(help="Rectified output size WxH (default: the eye size).")] = None,
+    depth: Annotated[str, typer.Option(help="none or sgbm (OpenCV stereo matching depth + pseudo-LiDAR).")] = "none",
+    alpha: Annotated[float, typer.Option(help="Rectification zoom: 0 valid pixels only, 1 all source pixels.")] = 0.0,
+    lidar_name: Annotated[str, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar.")] = "sgbm",
+    workers: Annotated[int, typer.Option(help="Worker threads for rectify/encode (0: inline).")] = 2,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
+) -> int:
+    """Split each side-by-side ZED frame, rectify it with the factory calibration and write the
+    KITTI stereo layout of bag2kitti (image_2, image_3, calib.txt, times.txt, manifest.json; with
+    --depth sgbm also depth/ and the pseudo-LiDAR folder).
+
+    Live mode shows the frame rate and stops at --frames / --duration or on Ctrl-C, finishing the
+    frame being written and committing the sequence (a second Ctrl-C aborts and removes it).
+    """
+    from rich.progress import Progress, TextColumn, TimeElapsedColumn
+
+    from converters.bag2kitti import parse_size
+    from converters.zed_video import Zed2KittiConfig, convert_zed, stop_on_interrupt
+
+    config = Zed2KittiConfig(
+        seq=seq,
+        resolution=resolution,
+        frames=frames,
+        duration_s=duration,
+        fps=fps,
+        size=parse_size(size),
+        depth=depth,
+        alpha=alpha,
+        lidar_name=lidar_name,
+        workers=workers,
+    )
+    console = Console(stderr=True)
+    with stop_on_interrupt() as stop, Progress(
+        TextColumn("zed2kitti {task.completed} frames"), TextColumn("{task.fields[fps]:.1f} fps"),
+        TimeElapsedColumn(), console=console,
+    ) as bar:
+        task = bar.add_task("frames", total=None, fps=0.0)
+        result = convert_zed(
+            source, calib, out, config, force=force, stop=stop,
+            progress=lambda n, t: bar.update(task, completed=n, fps=n / t if t > 0 else 0.0),
+        )
+    if result.skipped:
+        console.print(f"{result.sequence_dir}: identical output exists, nothing to do")
+        return 0
+    console.print(
+        f"{result.sequence_dir}: {result.frames} frames ({result.resolution}, {result.geometry.size[0]}x"
+        f"{result.geometry.size[1]}, baseline {result.geometry.baseline_m:.4f} m, {result.fps:.1f} fps); "
+        f"stopped by {result.stopped_by}",
+        markup=False, highlight=False,
+    )
+    return 0
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``zed2kitti`` to the app."""
+    app.command("zed2kitti")(zed2kitti)
