@@ -7,6 +7,7 @@ All geometry comes from :mod:`calib` (``rectify_stereo``, ``kitti_calib_from_rec
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -260,6 +261,7 @@ class FramePipeline:
         self.workers = max(0, int(workers))
         self.written = 0
         self.missing_depth = 0
+        self._lock = threading.Lock()
         self._pending: deque[Future[None]] = deque()
         self._pool = ThreadPoolExecutor(max_workers=self.workers) if self.workers else None
 
@@ -273,14 +275,16 @@ class FramePipeline:
             depth = sgbm_depth(left, right, self.geometry.fx, self.geometry.baseline_m, self.sgbm, self.max_depth_m)
         elif self.depth == "topic":
             if depth_raw is None:
-                self.missing_depth += 1
+                with self._lock:
+                    self.missing_depth += 1
             else:
                 depth = self.geometry.apply_depth(depth_raw)
         points = None
         if depth is not None:
             points = depth_to_points(depth, self.geometry.P0, self.T_cam0_lidar, self.grid)
         self.writer.write_frame(index, left, right, depth_m=depth, points=points)
-        self.written += 1
+        with self._lock:
+            self.written += 1
 
     def submit(self, index: int, load: Callable[[], tuple[Any, Any, Any]]) -> None:
         if self._pool is None:

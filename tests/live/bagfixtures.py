@@ -245,7 +245,8 @@ def write_stereo_bag(path: Path, left: EurocCam, right: EurocCam, spec: BagSpec 
     n = len(left.images) * spec.repeat
     period = 50_000_000
     base = left.stamps[0]
-    l_stamps = list(spec.left_stamps) if spec.left_stamps is not None else [base + i * period for i in range(n)]
+    default = list(left.stamps) if spec.repeat == 1 else [base + i * period for i in range(n)]
+    l_stamps = list(spec.left_stamps) if spec.left_stamps is not None else default
     r_stamps = list(spec.right_stamps) if spec.right_stamps is not None else list(l_stamps)
     records: list[tuple[int, str, Any, str]] = []
     with writer:
