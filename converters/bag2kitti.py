@@ -195,7 +195,9 @@ def _lidar_T(
     frames = {t.child for t in transforms} | {t.parent for t in transforms}
     candidates = [lidar_frame] if lidar_frame else sorted(f for f in frames if LIDAR_FRAME_PATTERN.search(f))
     if lidar_frame and lidar_frame not in frames:
-        raise CalibrationError(f"--lidar-frame {lidar_frame!r} is not in the bag's TF; frames: {sorted(frames)}")
+        raise CalibrationError(
+            f"--lidar-frame {lidar_frame!r} is not in the bag's TF; frames: {sorted(frames)}"
+        )
     for frame in candidates:
         try:
             T_left_lidar = tf_chain(transforms, left_frame, frame)
@@ -207,6 +209,7 @@ def _lidar_T(
 
 def _odometry_poses(
     odom: list[tuple[int, F64]],
+    *,
     stamps: Sequence[int],
     child_frame: str,
     left_frame: str,
@@ -221,7 +224,9 @@ def _odometry_poses(
     if len(odom) < 2:
         return None, "fewer than 2 odometry messages"
     try:
-        T_child_cam = tf_chain(transforms, child_frame, left_frame) if child_frame != left_frame else np.eye(4)
+        T_child_cam = (
+            tf_chain(transforms, child_frame, left_frame) if child_frame != left_frame else np.eye(4)
+        )
     except CalibrationError:
         return None, f"no TF from the odometry frame {child_frame!r} to the camera frame {left_frame!r}"
     odom = sorted(odom, key=lambda item: item[0])
@@ -280,7 +285,8 @@ def convert_bag(
         size_right = _image_size(first_right, topics.right)
         if size_left != size_right:
             raise InputError(
-                f"{bag.label}: left images are {size_left[0]}x{size_left[1]}, right {size_right[0]}x{size_right[1]}"
+                f"{bag.label}: left images are {size_left[0]}x{size_left[1]}, "
+                f"right {size_right[0]}x{size_right[1]}"
             )
         left_cam = _camera(bag, topics.left_info, topics.left, size_left)
         right_cam = _camera(bag, topics.right_info, topics.right, size_right)
@@ -297,7 +303,14 @@ def convert_bag(
         if existing:
             seq_dir = sequence_dir(out, config.seq)
             return Bag2KittiResult(
-                seq_dir, 0, topics, PairingStats(), geometry, None, None, skipped=True,
+                seq_dir,
+                0,
+                topics,
+                PairingStats(),
+                geometry,
+                None,
+                None,
+                skipped=True,
                 notes=["identical output exists; nothing done"],
             )
 
@@ -306,9 +319,10 @@ def convert_bag(
             read_topics.append(depth_topic)
         if topics.odometry:
             read_topics.append(topics.odometry)
-        total = min(
-            (t.count for t in bag.topics() if t.topic in (topics.left, topics.right)), default=0
-        ) // config.every
+        total = (
+            min((t.count for t in bag.topics() if t.topic in (topics.left, topics.right)), default=0)
+            // config.every
+        )
         pairer: StereoPairer[Any] = StereoPairer(config.max_dt_ns)
         depth_buffer: deque[tuple[int, Any]] = deque(maxlen=16)
         odom: list[tuple[int, F64]] = []
@@ -351,7 +365,11 @@ def convert_bag(
                         continue
                     depth_msg = None
                     if depth_topic:
-                        near = [(abs(s - stamp_l), m) for s, m in depth_buffer if abs(s - stamp_l) <= config.max_dt_ns]
+                        near = [
+                            (abs(s - stamp_l), m)
+                            for s, m in depth_buffer
+                            if abs(s - stamp_l) <= config.max_dt_ns
+                        ]
                         depth_msg = min(near, key=lambda item: item[0])[1] if near else None
                     pipeline.submit(len(stamps), loader(left_msg, right_msg, depth_msg))
                     stamps.append(stamp_l)
@@ -382,7 +400,14 @@ def convert_bag(
                 )
             poses, poses_source = None, None
             if topics.odometry:
-                poses, why = _odometry_poses(odom, stamps, odom_child, left_frame, transforms, geometry)
+                poses, why = _odometry_poses(
+                    odom,
+                    stamps=stamps,
+                    child_frame=odom_child,
+                    left_frame=left_frame,
+                    transforms=transforms,
+                    geometry=geometry,
+                )
                 poses_source = topics.odometry if poses is not None else None
                 if poses is None:
                     notes.append(f"poses.txt not written: {why}")
@@ -402,9 +427,13 @@ def convert_bag(
                 topics=topics,
                 pairing=pairer.stats,
                 geometry=geometry.describe(),
-                tr_source=f"TF {lidar_frame} -> {left_frame}" if lidar_frame else "virtual velodyne (x fwd, y left, z up)",
+                tr_source=f"TF {lidar_frame} -> {left_frame}"
+                if lidar_frame
+                else "virtual velodyne (x fwd, y left, z up)",
                 poses_source=poses_source,
-                pseudo_lidar={"source": lidar_source, "folder": f"sequences_{lidar_name}_lidar"} if lidar_name else None,
+                pseudo_lidar={"source": lidar_source, "folder": f"sequences_{lidar_name}_lidar"}
+                if lidar_name
+                else None,
                 first_stamp_ns=stamps[0],
                 stamps_ns=stamps,
                 notes=notes,

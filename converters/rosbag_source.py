@@ -54,9 +54,7 @@ def _expand_paths(paths: Sequence[Path]) -> list[Path]:
         if path.is_dir() and not (path / "metadata.yaml").exists():
             bags = sorted(path.glob("*.bag"))
             if not bags:
-                raise InputError(
-                    f"{path}: folder has neither a ROS 2 metadata.yaml nor ROS 1 .bag files"
-                )
+                raise InputError(f"{path}: folder has neither a ROS 2 metadata.yaml nor ROS 1 .bag files")
             out.extend(bags)
             continue
         if path.is_file() and path.suffix not in (".bag", ".db3", ".mcap"):
@@ -71,10 +69,10 @@ def _expand_paths(paths: Sequence[Path]) -> list[Path]:
 class BagSource:
     """An open recording. Use as a context manager::
 
-        with BagSource([Path("run.bag")]) as bag:
-            topics = bag.find_stereo_topics()
-            for topic, t_ns, msg in bag.messages([topics.left, topics.right]):
-                ...
+    with BagSource([Path("run.bag")]) as bag:
+        topics = bag.find_stereo_topics()
+        for topic, t_ns, msg in bag.messages([topics.left, topics.right]):
+            ...
     """
 
     def __init__(self, paths: Sequence[Path]) -> None:
@@ -122,7 +120,10 @@ class BagSource:
     def topics(self) -> list[TopicSummary]:
         """All topics with type and message count, sorted by name."""
         return sorted(
-            (TopicSummary(name, info.msgtype or "?", int(info.msgcount)) for name, info in self.reader.topics.items()),
+            (
+                TopicSummary(name, info.msgtype or "?", int(info.msgcount))
+                for name, info in self.reader.topics.items()
+            ),
             key=lambda t: t.topic,
         )
 
@@ -238,21 +239,15 @@ def find_stereo_topics(
                 raise InputError(
                     f"{source}: {name!r} is not an image topic of the bag; {describe_topics(topics)}"
                 )
-        pairs = [(left, right)]
+        assert right is not None
+        pairs: list[tuple[str, str]] = [(left, right)]
     else:
         pairs = _candidate_pairs(images)
         if len(pairs) != 1:
             what = "no stereo image pair found" if not pairs else "several stereo pairs match"
-            listed = (
-                ""
-                if not pairs
-                else " (candidates: " + ", ".join(f"{a} + {b}" for a, b in pairs) + ")"
-            )
-            raise InputError(
-                f"{source}: {what}{listed}; pass --left and --right; {describe_topics(topics)}"
-            )
+            listed = "" if not pairs else " (candidates: " + ", ".join(f"{a} + {b}" for a, b in pairs) + ")"
+            raise InputError(f"{source}: {what}{listed}; pass --left and --right; {describe_topics(topics)}")
     left_topic, right_topic = pairs[0]
-    assert right_topic is not None
     if depth is not None and (depth not in by_name or by_name[depth].msgtype not in IMAGE_TYPES):
         raise InputError(f"{source}: depth topic {depth!r} is not an image topic; {describe_topics(topics)}")
     odometry = [t.topic for t in topics if t.msgtype == ODOMETRY_TYPE]
@@ -291,11 +286,11 @@ def _candidate_pairs(images: set[str]) -> list[tuple[str, str]]:
                             found.append((topic, twin))
             if found:
                 return found
-        generic = []
+        generic: list[tuple[str, str]] = []
         for topic in sorted(pool):
-            twin = _swap_side(topic)
-            if twin is not None and twin != topic and twin in pool and "depth" not in topic.lower():
-                generic.append((topic, twin))
+            other = _swap_side(topic)
+            if other is not None and other != topic and other in pool and "depth" not in topic.lower():
+                generic.append((topic, other))
         if generic:
             return generic
     return []

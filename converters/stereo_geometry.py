@@ -93,9 +93,7 @@ class StereoGeometry:
         Tr = virtual_velodyne_T() if T_cam0_lidar is None else np.asarray(T_cam0_lidar, np.float64)
         return KittiCalib.from_camera(self.P0, Tr, self.P1)
 
-    def apply(
-        self, left: NDArray[Any], right: NDArray[Any]
-    ) -> tuple[NDArray[Any], NDArray[Any]]:
+    def apply(self, left: NDArray[Any], right: NDArray[Any]) -> tuple[NDArray[Any], NDArray[Any]]:
         """Rectified (and resized) images of ``size`` from a raw pair of ``input_size``."""
         if self.mode == "rectify":
             out: tuple[NDArray[Any], NDArray[Any]] = self.rectification.rectify_pair(left, right)
@@ -112,12 +110,14 @@ class StereoGeometry:
         output left image (nearest neighbour; z is not re-rotated by the rectification)."""
         if self.mode == "rectify":
             (map1, map2), _ = self.rectification.maps()
-            warped: NDArray[np.float32] = cv2.remap(
+            warped = cv2.remap(
                 depth_m, map1, map2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan
             )
-            return warped
+            return np.asarray(warped, dtype=np.float32)
         if depth_m.shape[1::-1] != self.size:
-            return cv2.resize(depth_m, self.size, interpolation=cv2.INTER_NEAREST)
+            return np.asarray(
+                cv2.resize(depth_m, self.size, interpolation=cv2.INTER_NEAREST), dtype=np.float32
+            )
         return depth_m
 
     def describe(self) -> dict[str, Any]:
@@ -272,7 +272,14 @@ class FramePipeline:
         left, right = self.geometry.apply(left_raw, right_raw)
         depth = None
         if self.depth == "sgbm":
-            depth = sgbm_depth(left, right, self.geometry.fx, self.geometry.baseline_m, self.sgbm, self.max_depth_m)
+            depth = sgbm_depth(
+                left,
+                right,
+                self.geometry.fx,
+                self.geometry.baseline_m,
+                config=self.sgbm,
+                max_depth_m=self.max_depth_m,
+            )
         elif self.depth == "topic":
             if depth_raw is None:
                 with self._lock:

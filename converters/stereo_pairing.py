@@ -150,4 +150,3 @@ def pair_stamps(
         pairs.extend((a, b) for a, b, _, _ in pairer.push(side, stamp, stamp))
     pairs.extend((a, b) for a, b, _, _ in pairer.flush())
     return pairs, pairer.stats
-

@@ -28,7 +28,15 @@ from converters.stereo_geometry import FramePipeline, StereoGeometry, build_geom
 from occ_ingest.errors import CalibrationError, ConfigError, InputError, OutputExistsError
 
 # --resolution names (ZED SDK) -> section names of the .conf
-RESOLUTION_SECTIONS = {"2K": "2K", "HD2K": "2K", "HD1080": "FHD", "FHD": "FHD", "HD720": "HD", "HD": "HD", "VGA": "VGA"}
+RESOLUTION_SECTIONS = {
+    "2K": "2K",
+    "HD2K": "2K",
+    "HD1080": "FHD",
+    "FHD": "FHD",
+    "HD720": "HD",
+    "HD": "HD",
+    "VGA": "VGA",
+}
 Progress = Callable[[int, float], None]
 
 
@@ -100,7 +108,9 @@ class SideBySideCapture:
     video position for files and a monotonic clock from the first frame for devices.
     """
 
-    def __init__(self, source: str, *, eye_size: tuple[int, int] | None = None, fps: float | None = None) -> None:
+    def __init__(
+        self, source: str, *, eye_size: tuple[int, int] | None = None, fps: float | None = None
+    ) -> None:
         self.source = source
         self.live = is_device(source)
         if not self.live and not Path(source).is_file():
@@ -138,7 +148,7 @@ class SideBySideCapture:
             t_ns = now - self._t0
         else:
             t_ns = round(float(self._cap.get(cv2.CAP_PROP_POS_MSEC)) * 1e6)
-        height, width = frame.shape[:2]
+        width = frame.shape[1]
         if width % 2:
             raise InputError(f"{self.source}: frame width {width} is odd; expected side-by-side left|right")
         half = width // 2
@@ -199,7 +209,9 @@ def convert_zed(
     if is_device(source):
         existing = False  # a live capture is never identical to an earlier one
         if sequence_dir(out, config.seq).exists() and not force:
-            raise OutputExistsError(f"{sequence_dir(out, config.seq)} exists; rerun with --force to replace it")
+            raise OutputExistsError(
+                f"{sequence_dir(out, config.seq)} exists; rerun with --force to replace it"
+            )
     else:
         existing = check_output(out, config.seq, config, inputs, force)
     with SideBySideCapture(source, eye_size=eye_size, fps=config.fps) as capture:
@@ -219,20 +231,30 @@ def convert_zed(
                 f"{conf}: [{section}] is for {zed.left.width}x{zed.left.height} eyes but {source} gives "
                 f"{width}x{height} (side-by-side {2 * width}x{height})"
             )
-        geometry = build_geometry(zed.left, zed.right, zed.T_right_left, rectify="on", size=config.size, alpha=config.alpha)
+        geometry = build_geometry(
+            zed.left, zed.right, zed.T_right_left, rectify="on", size=config.size, alpha=config.alpha
+        )
         calib = geometry.kitti_calib()
         if existing:
-            return Zed2KittiResult(sequence_dir(out, config.seq), 0, geometry, section, "exists", 0.0, skipped=True)
+            return Zed2KittiResult(
+                sequence_dir(out, config.seq), 0, geometry, section, "exists", 0.0, skipped=True
+            )
         lidar_name = config.lidar_name if config.depth == "sgbm" else None
         stamps: list[int] = []
         stopped_by = "end of stream"
         started = time.monotonic()
         next_keep = 0
         period = None if (config.fps is None or capture.live) else round(1e9 / config.fps)
-        with KittiStereoWriter(out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression) as writer:
+        with KittiStereoWriter(
+            out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression
+        ) as writer:
             pipeline = FramePipeline(
-                geometry, writer, T_cam0_lidar=calib.T_cam_lidar, depth=config.depth,
-                max_depth_m=config.max_depth_m, workers=config.workers,
+                geometry,
+                writer,
+                T_cam0_lidar=calib.T_cam_lidar,
+                depth=config.depth,
+                max_depth_m=config.max_depth_m,
+                workers=config.workers,
             )
             with pipeline:
                 item: tuple[int, NDArray[np.uint8], NDArray[np.uint8]] | None = first
@@ -269,7 +291,9 @@ def convert_zed(
                 resolution=section,
                 geometry=geometry.describe(),
                 tr_source="virtual velodyne (x fwd, y left, z up)",
-                pseudo_lidar={"source": "sgbm", "folder": f"sequences_{lidar_name}_lidar"} if lidar_name else None,
+                pseudo_lidar={"source": "sgbm", "folder": f"sequences_{lidar_name}_lidar"}
+                if lidar_name
+                else None,
                 stopped_by=stopped_by,
                 live=capture.live,
             )

@@ -36,7 +36,9 @@ class SgbmConfig:
 
 
 def _gray(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+    if image.ndim == 3:
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    return image
 
 
 def sgbm_disparity(
@@ -89,6 +91,7 @@ def sgbm_depth(
     right: NDArray[np.uint8],
     fx: float,
     baseline_m: float,
+    *,
     config: SgbmConfig | None = None,
     max_depth_m: float = 80.0,
 ) -> NDArray[np.float32]:

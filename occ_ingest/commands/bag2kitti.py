@@ -9,7 +9,7 @@ import typer
 from rich.console import Console
 
 
-def bag2kitti(
+def bag2kitti(  # noqa: PLR0917 (typer maps parameters to options)
     bags: Annotated[
         list[Path],
         typer.Argument(
@@ -17,29 +17,39 @@ def bag2kitti(
             show_default=False,
         ),
     ],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/sequences/<seq>/...).")],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/sequences/<seq>/...).")
+    ],
     seq: Annotated[str, typer.Option(help="Sequence name.")] = "00",
     left: Annotated[
         str | None, typer.Option(help="Left image topic (default: found automatically, ZED or */left/*).")
     ] = None,
-    right: Annotated[str | None, typer.Option(help="Right image topic (default: --left with left -> right).")] = None,
+    right: Annotated[
+        str | None, typer.Option(help="Right image topic (default: --left with left -> right).")
+    ] = None,
     rectify: Annotated[
         str, typer.Option(help="auto: pass already-rectified streams through, rectify raw ones; on; off.")
     ] = "auto",
     size: Annotated[
         str | None, typer.Option(help="Output size WxH (uniform scaling only; default: input size).")
     ] = None,
-    max_dt: Annotated[str, typer.Option(help="Max left/right header.stamp difference (5ms, 500us, 0.01s).")] = "5ms",
+    max_dt: Annotated[
+        str, typer.Option(help="Max left/right header.stamp difference (5ms, 500us, 0.01s).")
+    ] = "5ms",
     depth: Annotated[
-        str, typer.Option(help="none, sgbm (OpenCV stereo matching) or a depth image topic (32FC1 m / 16UC1 mm).")
+        str,
+        typer.Option(help="none, sgbm (OpenCV stereo matching) or a depth image topic (32FC1 m / 16UC1 mm)."),
     ] = "none",
     every: Annotated[int, typer.Option(help="Keep every N-th pair.")] = 1,
-    alpha: Annotated[float, typer.Option(help="Rectification zoom: 0 valid pixels only, 1 all source pixels.")] = 0.0,
+    alpha: Annotated[
+        float, typer.Option(help="Rectification zoom: 0 valid pixels only, 1 all source pixels.")
+    ] = 0.0,
     lidar_frame: Annotated[
         str | None, typer.Option(help="TF frame of a LiDAR for Tr (default: found by name in TF).")
     ] = None,
     lidar_name: Annotated[
-        str | None, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar (default sgbm / depth).")
+        str | None,
+        typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar (default sgbm / depth)."),
     ] = None,
     max_depth: Annotated[float, typer.Option(help="Depth beyond this many metres is invalid.")] = 80.0,
     workers: Annotated[int, typer.Option(help="Worker threads for decode/rectify/encode (0: inline).")] = 2,
@@ -74,19 +84,25 @@ def bag2kitti(
         max_depth_m=max_depth,
         workers=workers,
     )
-    console = Console(stderr=True)
+    console = Console(stderr=True, soft_wrap=True)
     with Progress(
         TextColumn("bag2kitti"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console
     ) as bar:
         task = bar.add_task("pairs", total=None)
         result = convert_bag(
-            bags, out, config, force=force, progress=lambda done, total: bar.update(task, completed=done, total=total)
+            bags,
+            out,
+            config,
+            force=force,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     if result.skipped:
         console.print(f"{result.sequence_dir}: identical output exists, nothing to do")
         return 0
-    console.print(f"{result.sequence_dir}: {result.frames} frames ({result.geometry.mode}, "
-                  f"{result.geometry.size[0]}x{result.geometry.size[1]}, baseline {result.geometry.baseline_m:.4f} m)")
+    console.print(
+        f"{result.sequence_dir}: {result.frames} frames ({result.geometry.mode}, "
+        f"{result.geometry.size[0]}x{result.geometry.size[1]}, baseline {result.geometry.baseline_m:.4f} m)"
+    )
     console.print(f"topics: {result.topics.left} + {result.topics.right}", markup=False, highlight=False)
     console.print(result.pairing.summary(), markup=False, highlight=False)
     for note in result.notes:

@@ -9,12 +9,14 @@ import typer
 from rich.console import Console
 
 
-def zed2kitti(
+def zed2kitti(  # noqa: PLR0917 (typer maps parameters to options)
     source: Annotated[
         str, typer.Argument(help="Side-by-side video file, or a camera index (0) / device (/dev/video0).")
     ],
     calib: Annotated[Path, typer.Option("--calib", help="ZED factory calibration SN<serial>.conf.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/sequences/<seq>/...).")],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/sequences/<seq>/...).")
+    ],
     seq: Annotated[str, typer.Option(help="Sequence name.")] = "00",
     resolution: Annotated[
         str | None, typer.Option(help="2K, HD1080, HD720 or VGA (default: from the frame width).")
@@ -22,11 +24,18 @@ def zed2kitti(
     frames: Annotated[int | None, typer.Option(help="Stop after N frames.")] = None,
     duration: Annotated[float | None, typer.Option(help="Stop after S seconds.")] = None,
     fps: Annotated[
-        float | None, typer.Option(help="Frame rate to request from a camera; for files, keep at most F per second.")
+        float | None,
+        typer.Option(help="Frame rate to request from a camera; for files, keep at most F per second."),
     ] = None,
-    size: Annotated[str | None, typer.Option(help="Rectified output size WxH (default: the eye size).")] = None,
-    depth: Annotated[str, typer.Option(help="none or sgbm (OpenCV stereo matching depth + pseudo-LiDAR).")] = "none",
-    alpha: Annotated[float, typer.Option(help="Rectification zoom: 0 valid pixels only, 1 all source pixels.")] = 0.0,
+    size: Annotated[
+        str | None, typer.Option(help="Rectified output size WxH (default: the eye size).")
+    ] = None,
+    depth: Annotated[
+        str, typer.Option(help="none or sgbm (OpenCV stereo matching depth + pseudo-LiDAR).")
+    ] = "none",
+    alpha: Annotated[
+        float, typer.Option(help="Rectification zoom: 0 valid pixels only, 1 all source pixels.")
+    ] = 0.0,
     lidar_name: Annotated[str, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar.")] = "sgbm",
     workers: Annotated[int, typer.Option(help="Worker threads for rectify/encode (0: inline).")] = 2,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
@@ -55,14 +64,24 @@ def zed2kitti(
         lidar_name=lidar_name,
         workers=workers,
     )
-    console = Console(stderr=True)
-    with stop_on_interrupt() as stop, Progress(
-        TextColumn("zed2kitti {task.completed} frames"), TextColumn("{task.fields[fps]:.1f} fps"),
-        TimeElapsedColumn(), console=console,
-    ) as bar:
+    console = Console(stderr=True, soft_wrap=True)
+    with (
+        stop_on_interrupt() as stop,
+        Progress(
+            TextColumn("zed2kitti {task.completed} frames"),
+            TextColumn("{task.fields[fps]:.1f} fps"),
+            TimeElapsedColumn(),
+            console=console,
+        ) as bar,
+    ):
         task = bar.add_task("frames", total=None, fps=0.0)
         result = convert_zed(
-            source, calib, out, config, force=force, stop=stop,
+            source,
+            calib,
+            out,
+            config,
+            force=force,
+            stop=stop,
             progress=lambda n, t: bar.update(task, completed=n, fps=n / t if t > 0 else 0.0),
         )
     if result.skipped:
@@ -72,7 +91,8 @@ def zed2kitti(
         f"{result.sequence_dir}: {result.frames} frames ({result.resolution}, {result.geometry.size[0]}x"
         f"{result.geometry.size[1]}, baseline {result.geometry.baseline_m:.4f} m, {result.fps:.1f} fps); "
         f"stopped by {result.stopped_by}",
-        markup=False, highlight=False,
+        markup=False,
+        highlight=False,
     )
     return 0
 

@@ -115,7 +115,12 @@ class _Msgs:
         if pad:
             data[:, row.shape[1] :] = 0xAB  # garbage in the padding
         return self.T["sensor_msgs/msg/Image"](
-            header=header, height=h, width=w, encoding=encoding, is_bigendian=0, step=step,
+            header=header,
+            height=h,
+            width=w,
+            encoding=encoding,
+            is_bigendian=0,
+            step=step,
             data=data.reshape(-1),
         )
 
@@ -128,8 +133,10 @@ class _Msgs:
         )
 
     def camera_info(
-        self, header: Any, width: int, height: int, K: np.ndarray, D: np.ndarray, R: np.ndarray, P: np.ndarray
+        self, header: Any, size: tuple[int, int], K: np.ndarray, D: np.ndarray, P: np.ndarray
     ) -> Any:
+        width, height = size
+        R = np.eye(3)
         roi = self.T["sensor_msgs/msg/RegionOfInterest"](
             x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
         )
@@ -142,8 +149,14 @@ class _Msgs:
         if self.ros1:
             arrays = {k.upper(): v for k, v in arrays.items()}
         return self.T["sensor_msgs/msg/CameraInfo"](
-            header=header, height=height, width=width, distortion_model="plumb_bob",
-            binning_x=0, binning_y=0, roi=roi, **arrays,
+            header=header,
+            height=height,
+            width=width,
+            distortion_model="plumb_bob",
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+            **arrays,
         )
 
     def transform(self, stamp_ns: int, parent: str, child: str, T: np.ndarray) -> Any:
@@ -285,10 +298,10 @@ def write_stereo_bag(path: Path, left: EurocCam, right: EurocCam, spec: BagSpec 
                     w, h = spec.info_size or (cam.width, cam.height)
                     if spec.rectified_infos is not None:
                         P = np.asarray(spec.rectified_infos[0 if side == "left" else 1])
-                        info = m.camera_info(header, w, h, P[:3, :3], np.zeros(5), np.eye(3), P)
+                        info = m.camera_info(header, (w, h), P[:3, :3], np.zeros(5), P)
                     else:
                         P = np.hstack([cam.K, np.zeros((3, 1))])
-                        info = m.camera_info(header, w, h, cam.K, cam.D, np.eye(3), P)
+                        info = m.camera_info(header, (w, h), cam.K, cam.D, P)
                     info_topic = topic.rsplit("/", 1)[0] + "/camera_info"
                     records.append((bag_t + 10, info_topic, info, "sensor_msgs/msg/CameraInfo"))
             if spec.depth is not None:
@@ -296,7 +309,9 @@ def write_stereo_bag(path: Path, left: EurocCam, right: EurocCam, spec: BagSpec 
                 depth = np.asarray(spec.depth[src], dtype=np.float32)
                 msg = m.image(header, depth, "32FC1")
                 ns = spec.left_topic.split("/left", 1)[0]
-                records.append((l_stamps[i] + 2_000_000, f"{ns}/depth/depth_registered", msg, "sensor_msgs/msg/Image"))
+                records.append(
+                    (l_stamps[i] + 2_000_000, f"{ns}/depth/depth_registered", msg, "sensor_msgs/msg/Image")
+                )
             if spec.odometry is not None:
                 odo = m.odometry(l_stamps[i], "odom", "body", spec.odometry[i])
                 records.append((l_stamps[i] + 500_000, "/odom", odo, "nav_msgs/msg/Odometry"))

@@ -47,10 +47,12 @@ def test_raw_euroc_bag_is_rectified(tmp_path: Path, euroc: tuple[EurocCam, Euroc
     assert result.geometry.mode == "rectify"
     assert list_frames(seq) == [f"{i:06d}" for i in range(5)]
     # rows aligned: matched ORB features have the same y (raw EuRoC pairs are ~12 px off)
-    raw_matches, raw_dy = row_alignment(left.images[0], right.images[0])
+    _, raw_dy = row_alignment(left.images[0], right.images[0])
     assert raw_dy > 5
     for i in range(5):
-        matches, dy = row_alignment(read_gray(seq / "image_2" / f"{i:06d}.png"), read_gray(seq / "image_3" / f"{i:06d}.png"))
+        matches, dy = row_alignment(
+            read_gray(seq / "image_2" / f"{i:06d}.png"), read_gray(seq / "image_3" / f"{i:06d}.png")
+        )
         assert matches > 300 and dy <= 0.5
     # calib.txt is exactly the calib module's result for the Kalibr calibration
     # (up to the quaternion round trip of the TF extrinsics in the bag: 1e-9 relative)
@@ -63,7 +65,9 @@ def test_raw_euroc_bag_is_rectified(tmp_path: Path, euroc: tuple[EurocCam, Euroc
     assert (seq / "calib.txt").read_text().count("\n") == len(format_calib(expected).splitlines()) == 5
     assert -calib.projections["P3"][0, 3] / calib.projections["P3"][0, 0] == pytest.approx(0.110, abs=2e-3)
     # times: seconds from the first pair, from the real EuRoC stamps
-    np.testing.assert_allclose(read_times(seq / "times.txt"), (np.array(left.stamps) - left.stamps[0]) / 1e9, atol=1e-6)
+    np.testing.assert_allclose(
+        read_times(seq / "times.txt"), (np.array(left.stamps) - left.stamps[0]) / 1e9, atol=1e-6
+    )
     manifest = json.loads((seq / "manifest.json").read_text())
     assert manifest["command"] == "bag2kitti" and manifest["complete"] is True and manifest["frames"] == 5
     assert manifest["stamps_ns"] == left.stamps
@@ -76,14 +80,21 @@ def test_jittered_and_missing_stamps(tmp_path: Path, euroc: tuple[EurocCam, Euro
     left, right = euroc
     jitter = [2 * MS, -1 * MS, 3 * MS, -2 * MS, 1 * MS]
     spec = BagSpec(
-        right_stamps=[s + j for s, j in zip(left.stamps, jitter, strict=True)], drop_left=(1,), drop_right=(3,)
+        right_stamps=[s + j for s, j in zip(left.stamps, jitter, strict=True)],
+        drop_left=(1,),
+        drop_right=(3,),
     )
     bag = write_stereo_bag(tmp_path / "jitter.bag", left, right, spec)
     out = tmp_path / "out"
     result = convert_bag([bag], out, Bag2KittiConfig(max_dt_ns=parse_duration_ns("5ms")))
     assert result.frames == 3
     stats = result.pairing
-    assert (stats.left_frames, stats.right_frames, stats.unmatched_left, stats.unmatched_right) == (4, 4, 1, 1)
+    assert (stats.left_frames, stats.right_frames, stats.unmatched_left, stats.unmatched_right) == (
+        4,
+        4,
+        1,
+        1,
+    )
     assert stats.max_abs_dt_ns == 3 * MS  # kept frames 0, 2, 4 have 2, 3, 1 ms
     seq = result.sequence_dir
     kept = [0, 2, 4]
@@ -127,10 +138,16 @@ def test_padded_rows_and_colour_encodings(tmp_path: Path, euroc: tuple[EurocCam,
 def test_compressed_images(tmp_path: Path, euroc: tuple[EurocCam, EurocCam], kind: str) -> None:
     left, right = euroc
     plain = convert_bag(
-        [write_stereo_bag(bag_path(tmp_path, kind, "plain"), left, right, BagSpec(kind=kind))], tmp_path / "a", Bag2KittiConfig()
+        [write_stereo_bag(bag_path(tmp_path, kind, "plain"), left, right, BagSpec(kind=kind))],
+        tmp_path / "a",
+        Bag2KittiConfig(),
     )
     png = convert_bag(
-        [write_stereo_bag(bag_path(tmp_path, kind, "png"), left, right, BagSpec(kind=kind, compressed="png"))],
+        [
+            write_stereo_bag(
+                bag_path(tmp_path, kind, "png"), left, right, BagSpec(kind=kind, compressed="png")
+            )
+        ],
         tmp_path / "b",
         Bag2KittiConfig(),
     )
@@ -139,7 +156,11 @@ def test_compressed_images(tmp_path: Path, euroc: tuple[EurocCam, EurocCam], kin
     for a, b in zip(_images(plain.sequence_dir), _images(png.sequence_dir), strict=True):
         np.testing.assert_array_equal(a, b)
     jpg = convert_bag(
-        [write_stereo_bag(bag_path(tmp_path, kind, "jpg"), left, right, BagSpec(kind=kind, compressed="jpeg"))],
+        [
+            write_stereo_bag(
+                bag_path(tmp_path, kind, "jpg"), left, right, BagSpec(kind=kind, compressed="jpeg")
+            )
+        ],
         tmp_path / "c",
         Bag2KittiConfig(),
     )
@@ -147,7 +168,9 @@ def test_compressed_images(tmp_path: Path, euroc: tuple[EurocCam, EurocCam], kin
     assert (jpg.sequence_dir / "calib.txt").read_text() == (plain.sequence_dir / "calib.txt").read_text()
 
 
-def test_rectified_stream_passes_through_and_resizes(tmp_path: Path, euroc: tuple[EurocCam, EurocCam]) -> None:
+def test_rectified_stream_passes_through_and_resizes(
+    tmp_path: Path, euroc: tuple[EurocCam, EurocCam]
+) -> None:
     left, right = euroc
     rect = expected_rectification(left, right)
     rect_left = [rect.rectify_pair(a, b)[0] for a, b in zip(left.images, right.images, strict=True)]
@@ -250,7 +273,9 @@ def test_odometry_gives_poses(tmp_path: Path, euroc: tuple[EurocCam, EurocCam]) 
 def test_bad_calibration_inputs(tmp_path: Path, euroc: tuple[EurocCam, EurocCam]) -> None:
     left, right = euroc
     bag = write_stereo_bag(tmp_path / "size.bag", left, right, BagSpec(info_size=(640, 360)))
-    with pytest.raises(CalibrationError, match=r"left_raw/camera_info is for 640x360 images but .* has 752x480 images"):
+    with pytest.raises(
+        CalibrationError, match=r"left_raw/camera_info is for 640x360 images but .* has 752x480 images"
+    ):
         convert_bag([bag], tmp_path / "out", Bag2KittiConfig())
     bag = write_stereo_bag(tmp_path / "notf.bag", left, right, BagSpec(with_tf=False))
     with pytest.raises(CalibrationError, match="cannot rectify: no stereo extrinsics"):
@@ -296,7 +321,10 @@ def test_ouster_bag_without_images_is_refused(tmp_path: Path, run_cli) -> None: 
 
 @pytest.mark.parametrize("kind", ["ros1", "mcap", "sqlite3"])
 def test_truncated_bag_is_refused_and_nothing_written(
-    tmp_path: Path, euroc: tuple[EurocCam, EurocCam], kind: str, run_cli  # type: ignore[no-untyped-def]
+    tmp_path: Path,
+    euroc: tuple[EurocCam, EurocCam],
+    kind: str,
+    run_cli,  # type: ignore[no-untyped-def]
 ) -> None:
     left, right = euroc
     bag = write_stereo_bag(bag_path(tmp_path, kind), left, right, BagSpec(kind=kind))

@@ -22,7 +22,12 @@ def image_msg(array: np.ndarray, encoding: str, pad: int = 0, bigendian: bool = 
     data = np.full((h, rows.shape[1] + pad), 0xCD, dtype=np.uint8)
     data[:, : rows.shape[1]] = rows
     return SimpleNamespace(
-        height=h, width=w, encoding=encoding, is_bigendian=int(bigendian), step=data.shape[1], data=data.reshape(-1)
+        height=h,
+        width=w,
+        encoding=encoding,
+        is_bigendian=int(bigendian),
+        step=data.shape[1],
+        data=data.reshape(-1),
     )
 
 
@@ -100,10 +105,14 @@ def test_bad_messages_raise_one_line_errors() -> None:
 
 def test_compressed_png_and_jpeg() -> None:
     bgr = RNG.integers(0, 256, (16, 24, 3), dtype=np.uint8)
-    png = SimpleNamespace(format="bgr8; png compressed bgr8", data=np.frombuffer(cv2.imencode(".png", bgr)[1], np.uint8))
+    png = SimpleNamespace(
+        format="bgr8; png compressed bgr8", data=np.frombuffer(cv2.imencode(".png", bgr)[1], np.uint8)
+    )
     np.testing.assert_array_equal(decode_any(png), bgr)
     smooth = cv2.GaussianBlur(bgr, (7, 7), 3)
-    jpg = SimpleNamespace(format="rgb8; jpeg compressed bgr8", data=cv2.imencode(".jpg", smooth)[1].reshape(-1))
+    jpg = SimpleNamespace(
+        format="rgb8; jpeg compressed bgr8", data=cv2.imencode(".jpg", smooth)[1].reshape(-1)
+    )
     out = decode_any(jpg)
     assert out.shape == smooth.shape and np.abs(out.astype(int) - smooth).mean() < 4
 
