@@ -72,10 +72,11 @@ def encode_png(image: NDArray[Any], compression: int = 1) -> bytes:
 
 def depth_to_png_mm(depth_m: NDArray[np.floating]) -> NDArray[np.uint16]:
     """Depth in metres (H, W) -> uint16 millimetres; NaN, <= 0 and > 65.535 m become 0 (invalid)."""
-    depth = np.asarray(depth_m, dtype=np.float64)
-    valid = np.isfinite(depth) & (depth > 0) & (depth <= DEPTH_MAX_M)
-    out = np.zeros(depth.shape, dtype=np.uint16)
-    out[valid] = np.rint(depth[valid] * 1000.0).astype(np.uint16)
+    with np.errstate(invalid="ignore"):
+        mm = np.rint(np.asarray(depth_m, dtype=np.float64) * 1000.0)
+        valid = np.isfinite(mm) & (mm > 0) & (mm <= 65535)
+    out = np.zeros(mm.shape, dtype=np.uint16)
+    out[valid] = mm[valid].astype(np.uint16)
     return out
 
 

@@ -71,9 +71,14 @@ def _raw_view(msg: Any, dtype: str, channels: int, source: str) -> NDArray[Any]:
             f"{source}: image data has {data.size} bytes, expected {step} x {height} "
             f"({msg.encoding} {width}x{height}, step {step})"
         )
-    rows = np.lib.stride_tricks.as_strided(data, shape=(height, row_bytes), strides=(step, 1))
+    if step == row_bytes:
+        rows = data[: height * row_bytes].reshape(height, row_bytes)  # no padding: a view, no copy
+    else:
+        rows = np.ascontiguousarray(
+            np.lib.stride_tricks.as_strided(data, shape=(height, row_bytes), strides=(step, 1))
+        )
     order = ">" if int(getattr(msg, "is_bigendian", 0)) else "<"
-    array = np.ascontiguousarray(rows).view(f"{order}{dtype}")
+    array = rows.view(f"{order}{dtype}")
     if order == ">" and itemsize > 1:
         array = array.astype(f"<{dtype}")
     shape = (height, width) if channels == 1 else (height, width, channels)

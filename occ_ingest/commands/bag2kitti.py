@@ -55,15 +55,16 @@ def bag2kitti(  # noqa: PLR0917 (typer maps parameters to options)
     workers: Annotated[int, typer.Option(help="Worker threads for decode/rectify/encode (0: inline).")] = 2,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing different output.")] = False,
 ) -> int:
-    """Convert a stereo ROS bag (zed-ros-wrapper, zed-ros2-wrapper or any left/right camera pair)
-    into a KITTI stereo folder.
+    """Convert a stereo ROS bag (zed-ros-wrapper, zed-ros2-wrapper, any left/right pair) to KITTI.
 
-    Writes DIR/sequences/<seq>/image_2, image_3 (rectified PNGs), calib.txt (P0..P3 of the rectified,
-    resized geometry; Tr = LiDAR -> camera 0 from TF, else a virtual velodyne x forward, y left,
-    z up at the camera), times.txt (seconds from the first pair), poses.txt (from an Odometry
-    topic + TF, camera-0 KITTI convention), manifest.json; with --depth also depth/NNNNNN.png
-    (uint16 mm) and DIR/sequences_<name>_lidar/<seq>/NNNNNN.bin (float32 x, y, z, 1 in the Tr
-    frame, inside the occupancy volume). Left and right are paired by header.stamp within --max-dt.
+    Left and right are paired by header.stamp within --max-dt. Writes DIR/sequences/<seq>/:
+
+    - image_2/, image_3/: rectified NNNNNN.png
+    - calib.txt: P0..P3 of the rectified, resized geometry; Tr = LiDAR -> camera 0 from TF,
+      else a virtual velodyne (x forward, y left, z up) at the camera
+    - times.txt (seconds from the first pair), poses.txt (from an Odometry topic + TF), manifest.json
+    - with --depth: depth/NNNNNN.png (uint16 mm) and DIR/sequences_<name>_lidar/<seq>/NNNNNN.bin
+      (float32 x, y, z, 1 in the Tr frame, inside the occupancy volume)
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 

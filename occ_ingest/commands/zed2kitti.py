@@ -40,12 +40,13 @@ def zed2kitti(  # noqa: PLR0917 (typer maps parameters to options)
     workers: Annotated[int, typer.Option(help="Worker threads for rectify/encode (0: inline).")] = 2,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
 ) -> int:
-    """Split each side-by-side ZED frame, rectify it with the factory calibration and write the
-    KITTI stereo layout of bag2kitti (image_2, image_3, calib.txt, times.txt, manifest.json; with
-    --depth sgbm also depth/ and the pseudo-LiDAR folder).
+    """Convert a ZED side-by-side video or live camera to KITTI, rectified with the factory .conf.
 
-    Live mode shows the frame rate and stops at --frames / --duration or on Ctrl-C, finishing the
-    frame being written and committing the sequence (a second Ctrl-C aborts and removes it).
+    Writes the bag2kitti layout: image_2/, image_3/, calib.txt, times.txt, manifest.json
+    (with --depth sgbm also depth/ and DIR/sequences_<name>_lidar/<seq>/).
+
+    Live mode shows the frame rate and stops at --frames / --duration or on Ctrl-C after finishing
+    the frame being written; a second Ctrl-C aborts and removes the partial output.
     """
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
 

@@ -340,3 +340,25 @@ def test_truncated_bag_is_refused_and_nothing_written(
     assert line.startswith(f"error: {target}: ")
     assert "truncated" in line or "corrupt" in line
     assert not out.exists()
+
+
+def test_split_ros1_bag(tmp_path: Path, euroc: tuple[EurocCam, EurocCam]) -> None:
+    left, right = euroc
+    first = write_stereo_bag(
+        tmp_path / "run_0.bag", left, right, BagSpec(drop_left=(3, 4), drop_right=(3, 4))
+    )
+    second = write_stereo_bag(
+        tmp_path / "run_1.bag", left, right, BagSpec(drop_left=(0, 1, 2), drop_right=(0, 1, 2))
+    )
+    result = convert_bag([first, second], tmp_path / "out", Bag2KittiConfig())
+    assert result.frames == 5 and result.pairing.unmatched_left == 0
+    np.testing.assert_allclose(
+        read_times(result.sequence_dir / "times.txt"),
+        (np.array(left.stamps) - left.stamps[0]) / 1e9,
+        atol=1e-6,
+    )
+    folder = tmp_path / "split"
+    folder.mkdir()
+    for bag in (first, second):
+        shutil.copy(bag, folder / bag.name)
+    assert convert_bag([folder], tmp_path / "out2", Bag2KittiConfig()).frames == 5
