@@ -150,3 +150,42 @@ def matrix_to_rodrigues(R: NDArray[np.floating]) -> F64:
 def imread_gray(path: str) -> NDArray[np.uint8] | None:
     """A grey 8-bit image, or None when OpenCV cannot read the file."""
     return cv2.imread(path, cv2.IMREAD_GRAYSCALE)  # type: ignore[return-value]
+
+
+def filestorage_dumps(entries: dict[str, Any]) -> str:
+    """FileStorage YAML text of ``entries`` (numpy arrays as ``!!opencv-matrix``, ints, floats, str)."""
+    fs = cv2.FileStorage("out.yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+    for key, value in entries.items():
+        if isinstance(value, np.ndarray):
+            fs.write(key, np.ascontiguousarray(value, np.float64))
+        elif isinstance(value, (bool, int, np.integer)):
+            fs.write(key, int(value))
+        elif isinstance(value, (float, np.floating)):
+            fs.write(key, float(value))
+        else:
+            fs.write(key, str(value))
+    return str(fs.releaseAndGetString())
+
+
+def filestorage_loads(text: str, source: str) -> dict[str, Any]:
+    """Top-level entries of FileStorage YAML text: matrices as float64 arrays, numbers, strings."""
+    try:
+        fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+    except cv2.error as err:
+        raise CalibrationError(f"{source}: OpenCV cannot parse the file: {str(err).strip()}") from err
+    try:
+        root = fs.root()
+        out: dict[str, Any] = {}
+        for key in root.keys():  # noqa: SIM118 (a FileNode, not a dict)
+            node = fs.getNode(key)
+            if node.isMap() and not node.getNode("data").empty():
+                out[key] = np.asarray(node.mat(), np.float64)
+            elif node.isReal() or node.isInt():
+                out[key] = node.real()
+            elif node.isString():
+                out[key] = node.string()
+            elif node.isSeq():
+                out[key] = np.asarray([node.at(i).real() for i in range(node.size())], np.float64)
+        return out
+    finally:
+        fs.release()

@@ -118,3 +118,140 @@ def format_calib(calib: KittiCalib) -> str:
 def write_calib(path: Path, calib: KittiCalib) -> None:
     """Write a KITTI odometry ``calib.txt`` atomically."""
     atomic.write_text(Path(path), format_calib(calib))
+
+
+# --------------------------------------------------------------------------------------------------
+# KITTI raw: calib_cam_to_cam.txt and calib_velo_to_cam.txt (raw devkit)
+
+RAW_CAMERA_KEYS = ("S", "K", "D", "R", "T", "S_rect", "R_rect", "P_rect")
+_RAW_SHAPES = {"S": (2,), "K": (3, 3), "D": (5,), "R": (3, 3), "T": (3,), "S_rect": (2,), "R_rect": (3, 3)}
+_RAW_SHAPES["P_rect"] = (3, 4)
+
+
+@dataclass(frozen=True)
+class KittiRawCalib:
+    """KITTI raw ``calib_cam_to_cam.txt``.
+
+    Attributes:
+        values: every numeric key (``S_00``, ``K_00``, ``D_00``, ``R_00``, ``T_00``, ``S_rect_00``,
+            ``R_rect_00``, ``P_rect_00``, ... for cameras 00..03, ``corner_dist``), shaped:
+            K, R, R_rect (3, 3); P_rect (3, 4); T (3,) metres, camera w.r.t. cam0; S, S_rect (2,) (w, h).
+        calib_time: the ``calib_time`` text.
+    """
+
+    values: dict[str, NDArray[np.float64]]
+    calib_time: str = ""
+
+    def get(self, key: str, camera: str = "00") -> NDArray[np.float64]:
+        """``KEY_<camera>`` (e.g. ``get("P_rect", "02")``)."""
+        name = f"{key}_{camera}"
+        if name not in self.values:
+            raise CalibrationError(f"calib_cam_to_cam: no {name}")
+        return self.values[name]
+
+    def camera_ids(self) -> list[str]:
+        """Camera ids with a rectified projection, e.g. ["00", "01", "02", "03"]."""
+        return sorted(k.removeprefix("P_rect_") for k in self.values if k.startswith("P_rect_"))
+
+
+def _split_lines(text: str, source: str) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        key, sep, rest = line.partition(":")
+        if not sep:
+            raise FormatError(f"{source}:{number}: expected 'KEY: values'")
+        out[key.strip()] = rest.strip()
+    return out
+
+
+def _numbers(key: str, text: str, source: str) -> NDArray[np.float64]:
+    try:
+        return np.asarray([float(v) for v in text.split()], np.float64)
+    except ValueError as err:
+        raise FormatError(f"{source}: values of {key} are not numbers") from err
+
+
+def parse_kitti_raw_cam_to_cam(text: str, source: str = "calib_cam_to_cam.txt") -> KittiRawCalib:
+    """Parse the text of a KITTI raw ``calib_cam_to_cam.txt``."""
+    values: dict[str, NDArray[np.float64]] = {}
+    lines = _split_lines(text, source)
+    for key, rest in lines.items():
+        if key == "calib_time":
+            continue
+        arr = _numbers(key, rest, source)
+        base = key.rsplit("_", 1)[0] if key[-2:].isdigit() else key
+        shape = _RAW_SHAPES.get(base)
+        if shape is not None:
+            if arr.size != int(np.prod(shape)):
+                raise FormatError(f"{source}: {key} has {arr.size} values, expected {int(np.prod(shape))}")
+            arr = arr.reshape(shape)
+        values[key] = arr
+    if not any(k.startswith("P_rect_") for k in values):
+        raise CalibrationError(f"{source}: no P_rect_XX line (expected a KITTI raw calib_cam_to_cam.txt)")
+    return KittiRawCalib(values=values, calib_time=lines.get("calib_time", ""))
+
+
+def read_kitti_raw_cam_to_cam(path: Path) -> KittiRawCalib:
+    """Read a KITTI raw ``calib_cam_to_cam.txt``."""
+    path = Path(path)
+    try:
+        return parse_kitti_raw_cam_to_cam(path.read_text(), str(path))
+    except FileNotFoundError as err:
+        raise InputError(f"{path}: file not found") from err
+
+
+def format_kitti_raw_cam_to_cam(raw: KittiRawCalib) -> str:
+    """``calib_cam_to_cam.txt`` text (``%e`` values, like the devkit files)."""
+    text = f"calib_time: {raw.calib_time}\n" if raw.calib_time else ""
+    for key, value in raw.values.items():
+        text += f"{key}: " + " ".join(f"{v:.12e}" for v in np.asarray(value).reshape(-1)) + "\n"
+    return text
+
+
+def write_kitti_raw_cam_to_cam(path: Path, raw: KittiRawCalib) -> None:
+    """Write a KITTI raw ``calib_cam_to_cam.txt`` atomically."""
+    atomic.write_text(Path(path), format_kitti_raw_cam_to_cam(raw))
+
+
+def read_kitti_raw_velo_to_cam(path: Path) -> NDArray[np.float64]:
+    """``T_cam0_velo`` (4, 4), metres, of a KITTI raw ``calib_velo_to_cam.txt`` (``R`` 9, ``T`` 3);
+    it maps velodyne points to the *unrectified* camera 0."""
+    path = Path(path)
+    try:
+        lines = _split_lines(path.read_text(), str(path))
+    except FileNotFoundError as err:
+        raise InputError(f"{path}: file not found") from err
+    if "R" not in lines or "T" not in lines:
+        raise CalibrationError(f"{path}: needs 'R:' (9 values) and 'T:' (3 values) lines")
+    R, t = _numbers("R", lines["R"], str(path)), _numbers("T", lines["T"], str(path))
+    if R.size != 9 or t.size != 3:
+        raise FormatError(f"{path}: R has {R.size} values (expected 9), T has {t.size} (expected 3)")
+    T = np.eye(4)
+    T[:3, :3] = R.reshape(3, 3)
+    T[:3, 3] = t
+    return T
+
+
+def write_kitti_raw_velo_to_cam(path: Path, T_cam0_velo: NDArray[np.floating], calib_time: str = "") -> None:
+    """Write a KITTI raw ``calib_velo_to_cam.txt`` (R, T, and zero deprecated delta_f/delta_c)."""
+    T = np.asarray(T_cam0_velo, np.float64)
+
+    def fmt(values: NDArray[np.float64]) -> str:
+        return " ".join(f"{v:.12e}" for v in values.reshape(-1))
+
+    text = f"calib_time: {calib_time}\n" if calib_time else ""
+    text += (
+        f"R: {fmt(T[:3, :3])}\nT: {fmt(T[:3, 3])}\ndelta_f: {fmt(np.zeros(2))}\ndelta_c: {fmt(np.zeros(2))}\n"
+    )
+    atomic.write_text(Path(path), text)
+
+
+def kitti_calib_from_raw(raw: KittiRawCalib, T_cam0_velo: NDArray[np.floating]) -> KittiCalib:
+    """Odometry-style calib of raw calibration: ``P0..P3 = P_rect_00..03`` and
+    ``Tr = R_rect_00 [R|T]`` (velodyne -> rectified camera 0), as in the KITTI odometry files."""
+    projections = {f"P{int(cam)}": raw.get("P_rect", cam).copy() for cam in raw.camera_ids() if int(cam) < 4}
+    R_rect = np.eye(4)
+    R_rect[:3, :3] = raw.get("R_rect", "00")
+    return KittiCalib(projections=projections, T_cam_lidar=R_rect @ np.asarray(T_cam0_velo, np.float64))
