@@ -10,7 +10,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
 
 EUROC_MAV0 = "kimera-vio-microeuroc/tests/data/MicroEurocDataset/mav0"
 ZED_ROS1_LEFT = "/zedm/zed_node/left/image_rect_color"
@@ -26,7 +25,7 @@ class EurocCam:
     width: int
     height: int
     K: np.ndarray
-    D: np.ndarray  # plumb_bob k1 k2 p1 p2 k3
+    D: np.ndarray  # radtan k1 k2 p1 p2 (plumb_bob)
     T_BS: np.ndarray
     frame_id: str
     stamps: list[int]
@@ -41,28 +40,22 @@ class EurocCam:
         return replace(self, width=width, height=height, K=K, images=images)
 
 
-def _read_sensor_yaml(path: Path) -> dict[str, Any]:
-    text = path.read_text().replace("%YAML:1.0", "")
-    data: dict[str, Any] = yaml.safe_load(text)
-    return data
-
-
 def load_euroc(mav0: Path) -> tuple[EurocCam, EurocCam]:
     """cam0 (left) and cam1 (right) of the MicroEuroc fixture, images as uint8 (480, 752)."""
+    from calib.kalibr import read_euroc_sensor
+
     cams = []
     for name in ("cam0", "cam1"):
-        cfg = _read_sensor_yaml(mav0 / name / "sensor.yaml")
-        fu, fv, cu, cv = cfg["intrinsics"]
-        k1, k2, p1, p2 = cfg["distortion_coefficients"]
+        sensor = read_euroc_sensor(mav0 / name / "sensor.yaml")
         files = sorted((mav0 / name / "data").glob("*.png"))
         images = [cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files]
         cams.append(
             EurocCam(
-                width=int(cfg["resolution"][0]),
-                height=int(cfg["resolution"][1]),
-                K=np.array([[fu, 0, cu], [0, fv, cv], [0, 0, 1]], dtype=np.float64),
-                D=np.array([k1, k2, p1, p2, 0.0]),
-                T_BS=np.asarray(cfg["T_BS"]["data"], dtype=np.float64).reshape(4, 4),
+                width=sensor.camera.width,
+                height=sensor.camera.height,
+                K=sensor.camera.K,
+                D=sensor.camera.D,
+                T_BS=sensor.T_BS,
                 frame_id=name,
                 stamps=[int(f.stem) for f in files],
                 images=images,
