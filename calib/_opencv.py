@@ -189,3 +189,52 @@ def filestorage_loads(text: str, source: str) -> dict[str, Any]:
         return out
     finally:
         fs.release()
+
+
+def find_chessboard(gray: NDArray[np.uint8], pattern: tuple[int, int]) -> NDArray[np.float32] | None:
+    """Sub-pixel inner corners (N, 1, 2) float32 of a chessboard with ``pattern`` = (cols, rows) inner
+    corners, or None when the board is not found."""
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+    found, corners = cv2.findChessboardCorners(gray, pattern, flags=flags)
+    if not found or corners is None:
+        return None
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
+    refined = cv2.cornerSubPix(gray, corners.astype(np.float32), (11, 11), (-1, -1), criteria)
+    return np.asarray(refined, np.float32)
+
+
+def calibrate_mono(
+    object_points: list[NDArray[np.float32]], image_points: list[NDArray[np.float32]], size: tuple[int, int]
+) -> tuple[float, F64, F64, F64]:
+    """rms, K (3, 3), D (5,), per-view RMS (N,) of ``cv2.calibrateCameraExtended`` (plumb_bob)."""
+    try:
+        rms, K, D, *_rest, per_view = cv2.calibrateCameraExtended(
+            object_points, image_points, size, np.eye(3), np.zeros(5)
+        )
+    except cv2.error as err:
+        raise _err("camera calibration", err) from err
+    return float(rms), np.asarray(K, np.float64), np.asarray(D, np.float64).reshape(-1), np.ravel(per_view)
+
+
+def calibrate_stereo_fixed(
+    object_points: list[NDArray[np.float32]],
+    left_points: list[NDArray[np.float32]],
+    right_points: list[NDArray[np.float32]],
+    *,
+    K1: F64,
+    D1: F64,
+    K2: F64,
+    D2: F64,
+    size: tuple[int, int],
+) -> tuple[float, F64, F64, F64]:
+    """rms, R (3, 3), T (3,), per-view RMS (N, 2) of ``cv2.stereoCalibrateExtended`` with fixed intrinsics."""
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-6)
+    try:
+        out = cv2.stereoCalibrateExtended(
+            object_points, left_points, right_points, K1, _col(D1), K2, _col(D2), size,
+            np.eye(3), np.zeros((3, 1)), flags=cv2.CALIB_FIX_INTRINSIC, criteria=criteria,
+        )  # fmt: skip
+    except cv2.error as err:
+        raise _err("stereo calibration", err) from err
+    rms, R, T, per_view = out[0], out[5], out[6], out[-1]
+    return float(rms), np.asarray(R, np.float64), np.asarray(T, np.float64).reshape(3), np.asarray(per_view)

@@ -30,7 +30,7 @@ R_CAM_VELO = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 def virtual_velodyne_T(height_above_camera_m: float = 0.0) -> F64:
     """``Tr`` (4, 4) of a virtual velodyne for camera-only data: axes x forward, y left, z up; origin at
     the camera, or ``height_above_camera_m`` above it (e.g. 1.73 - camera height to mimic KITTI)."""
-    return make_T(R_CAM_VELO, [0.0, -float(height_above_camera_m), 0.0])
+    return make_T(R_CAM_VELO, [0.0, 0.0 - float(height_above_camera_m) + 0.0, 0.0])
 
 
 @dataclass(frozen=True, eq=False)
