@@ -66,8 +66,8 @@ def test_cli_stereo(pairs: tuple[list[Path], list[Path]], tmp_path: Path, run_cl
     assert json.loads((out / "manifest.json").read_text())["command"] == "calib stereo"
     code, _, err = run_cli(*args)  # identical rerun is fine
     assert code == 0, err
-    code, _, err = run_cli("calib", "stereo", "--left", str(folder / "L_0*.png"), "--right", str(folder / "R_*.png"),
-                           "--board", "9x6", "--square", "0.04", "--out", out)  # fmt: skip
+    fewer = ["calib", "stereo", "--left", str(folder / "L_0*.png"), "--right", str(folder / "R_*.png")]
+    code, _, err = run_cli(*fewer, "--board", "9x6", "--square", "0.04", "--out", out)
     assert code == 1 and err.startswith("error: 10 left images but 12 right images") and err.count("\n") == 1
     code, _, err = run_cli(*args[:-4], "--board", "9by6", "--square", "0.04", "--out", out)
     assert code == 1 and "--board must be COLSxROWS" in err
