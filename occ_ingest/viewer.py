@@ -578,7 +578,7 @@ class RerunRecorder:
         return cam
 
     # -- public API ----------------------------------------------------------------------------
-    def log_voxel_frame(  # noqa: PLR0917 (the converters' call shape)
+    def log_voxel_frame(
         self,
         frame_index: int,
         voxel_labels: NDArray[np.integer],

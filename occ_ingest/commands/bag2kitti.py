@@ -9,7 +9,7 @@ import typer
 from rich.console import Console
 
 
-def bag2kitti(  # noqa: PLR0917 (typer maps parameters to options)
+def bag2kitti(
     bags: Annotated[
         list[Path],
         typer.Argument(

@@ -84,7 +84,7 @@ def _glob(pattern: str, side: str) -> list[Path]:
 
 
 @calib_app.command("stereo")
-def stereo(  # noqa: PLR0917 (typer passes options by keyword)
+def stereo(
     left: Annotated[str, typer.Option("--left", help="Glob of the left chessboard images (quoted).")],
     right: Annotated[str, typer.Option("--right", help="Glob of the right chessboard images (quoted).")],
     board: Annotated[str, typer.Option("--board", help="Inner corners COLSxROWS, e.g. 9x6.")],
@@ -161,7 +161,7 @@ def stereo(  # noqa: PLR0917 (typer passes options by keyword)
 
 
 @calib_app.command("convert")
-def convert(  # noqa: PLR0917 (typer passes options by keyword)
+def convert(
     input_path: Annotated[Path, typer.Argument(metavar="INPUT", help="Calibration file (format detected).")],
     to: Annotated[str, typer.Option("--to", help="Target format: kitti or opencv.")],
     out: Annotated[Path | None, typer.Option("--out", help="Output file (default: stdout).")] = None,

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 
-def simulate(  # noqa: PLR0917 (typer options)
+def simulate(
     out: Annotated[Path, typer.Option("--out", help="Output root; the sequence goes to OUT/<seq>/.")],
     seq: Annotated[str, typer.Option("--seq", help="Sequence folder name.")] = "1",
     scans: Annotated[int, typer.Option("--scans", help="Number of LiDAR scans (10 Hz).")] = 100,

@@ -9,7 +9,7 @@ import typer
 from rich.console import Console
 
 
-def zed2kitti(  # noqa: PLR0917 (typer maps parameters to options)
+def zed2kitti(
     source: Annotated[
         str, typer.Argument(help="Side-by-side video file, or a camera index (0) / device (/dev/video0).")
     ],

@@ -82,7 +82,7 @@ def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.f
 
 
 @numba.njit(cache=True)
-def _bin_points(  # noqa: PLR0917
+def _bin_points(
     points: NDArray[np.float32],
     labels: NDArray[np.uint8],
     starts: NDArray[np.int64],
