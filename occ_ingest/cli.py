@@ -18,7 +18,7 @@ from occ_ingest import __version__
 from occ_ingest.errors import OccIngestError
 
 # Each module defines ``register(app)``; a command is listed here once it works end to end.
-COMMAND_MODULES = ("check",)
+COMMAND_MODULES = ("check", "eval")
 
 app = typer.Typer(
     name="occ-ingest",

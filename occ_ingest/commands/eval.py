@@ -1,0 +1,555 @@
+"""``occ-ingest eval``: score anomaly and completion predictions against a VAA-STU dataset.
+
+Ground truth: ``GT/labels/<seq>/NNNNNN_1_1.npy`` (completion classes, 255 ignored) and
+``GT/<seq>/voxels/NNNNNN.invalid``. Predictions: ``PRED/<seq>/NNNNNN.npz|.npy``
+(``converters.predictions``). Metrics: ``occ_ingest.metrics``; definitions in the README.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from numpy.typing import NDArray
+
+from occ_ingest.errors import ConfigError, FormatError, InputError, OutputExistsError
+from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
+
+_GT_NAME = re.compile(r"^(\d{6})_1_1\.npy$")
+DIGEST_KEY = "occ-ingest-config-digest"
+
+OOD_DEFINITION = (
+    "Voxel-level OoD detection over all evaluated frames pooled: positives = GT class in "
+    "anomaly_classes, negatives = every other GT class (empty included); GT 255 and .invalid "
+    "voxels are excluded. Thresholds are the distinct scores (ties form one threshold). "
+    "AuROC = trapezoidal area under (FPR, TPR); AuPRC = average precision "
+    "sum_t (R_t - R_t-1) * P_t (scikit-learn's average_precision_score); FPR95 = FPR at the "
+    "largest threshold with TPR >= 0.95, no interpolation."
+)
+REGIONAL_DEFINITION = (
+    "AuPRC_r: the anomaly GT is grown by a cube of half-size round(r / voxel) voxels (Chebyshev "
+    "distance <= n, OccOoD's (2n+1)^3 all-ones kernel, zero outside the grid) into voxels that are "
+    "empty (0) or ignored (255 or .invalid); grown voxels become positives, other ignored voxels "
+    "stay excluded, then AuPRC (average precision) as above. OccOoD's own script normalises "
+    "recall with a count derived from the added voxels and integrates per voxel rank; this "
+    "standard AP on the grown labels is not bit-comparable with its numbers."
+)
+COMPLETION_DEFINITION = (
+    "SemanticKITTI completion protocol (semantic-kitti-api evaluate_completion.py): voxels with GT "
+    "255 or .invalid are ignored; occupancy IoU = TP / (TP + FP + FN) with occupied = class != 0; "
+    "precision / recall of occupancy; class IoU = TP / (TP + FP + FN + 1e-15) per class of the label "
+    "map (0 when absent), mIoU = their mean (empty excluded)."
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvalConfig:
+    """Resolved options of ``occ-ingest eval``."""
+
+    gt: Path
+    pred: Path
+    sequences: tuple[str, ...] = ()
+    radii_m: tuple[float, ...] = (0.8, 1.0, 1.2)
+    label_map: str = "occood"
+    from_logits: bool = False
+    class_split: str = "semantickitti"
+    instance_classes: tuple[int, ...] | None = None
+    region_classes: tuple[int, ...] | None = None
+    region_weight: float = 0.5
+    json_path: Path | None = None
+    plot_path: Path | None = None
+    radii_voxels: tuple[int, ...] = field(init=False, default=())
+
+    def __post_init__(self) -> None:
+        from occ_ingest.metrics import radius_to_voxels
+        from occ_ingest.ood_score import CLASS_SPLITS
+
+        if any(not math.isfinite(r) or r <= 0 for r in self.radii_m):
+            raise ConfigError(f"--radius values must be positive metres, got {list(self.radii_m)}")
+        if list(self.radii_m) != sorted(set(self.radii_m)):
+            raise ConfigError(f"--radius values must be distinct and increasing, got {list(self.radii_m)}")
+        vox = tuple(radius_to_voxels(r, SEMANTIC_KITTI_GRID.voxel_size) for r in self.radii_m)
+        if len(set(vox)) != len(vox):
+            raise ConfigError(f"--radius values {list(self.radii_m)} give repeated voxel radii {list(vox)}")
+        object.__setattr__(self, "radii_voxels", vox)
+        if self.class_split not in CLASS_SPLITS:
+            raise ConfigError(
+                f"--class-split must be one of {', '.join(CLASS_SPLITS)}, got {self.class_split}"
+            )
+        self.score_config()  # validates the split
+        if self.plot_path is not None and self.plot_path.suffix.lower() != ".png":
+            raise ConfigError(f"--plot {self.plot_path}: must be a .png file")
+
+    def score_config(self) -> Any:
+        """The :class:`OodScoreConfig` of ``--class-split`` with the class overrides applied."""
+        import dataclasses
+
+        from occ_ingest.ood_score import CLASS_SPLITS
+
+        base = CLASS_SPLITS[self.class_split]
+        return dataclasses.replace(
+            base,
+            instance_classes=base.instance_classes
+            if self.instance_classes is None
+            else self.instance_classes,
+            region_classes=base.region_classes if self.region_classes is None else self.region_classes,
+            region_weight=self.region_weight,
+        )
+
+
+@dataclass(frozen=True)
+class FramePair:
+    """One ground-truth frame with its prediction file."""
+
+    sequence: str
+    frame: int
+    labels: Path
+    invalid: Path
+    prediction: Path
+
+
+def _gt_frames(gt: Path, seq: str) -> dict[int, Path]:
+    folder = gt / "labels" / seq
+    if not folder.is_dir():
+        raise InputError(f"{folder}: ground-truth labels folder not found (expected labels/<seq>/)")
+    frames = {}
+    for path in folder.iterdir():
+        match = _GT_NAME.match(path.name)
+        if match:
+            frames[int(match.group(1))] = path
+    if not frames:
+        raise InputError(f"{folder}: no NNNNNN_1_1.npy ground-truth frames")
+    return frames
+
+
+def pair_frames(config: EvalConfig) -> list[FramePair]:
+    """Match GT frames with prediction files; missing or extra predictions are errors."""
+    from converters.predictions import list_prediction_frames
+
+    labels_root = config.gt / "labels"
+    if not labels_root.is_dir():
+        raise InputError(f"{labels_root}: not found; --gt must be a dataset written by occ-ingest stu")
+    if not config.pred.is_dir():
+        raise InputError(f"{config.pred}: prediction folder not found")
+    sequences = list(config.sequences) or sorted(p.name for p in labels_root.iterdir() if p.is_dir())
+    if not sequences:
+        raise InputError(f"{labels_root}: no sequences")
+    if not config.sequences:
+        extra_seq = sorted(
+            p.name for p in config.pred.iterdir() if p.is_dir() and p.name not in set(sequences)
+        )
+        if extra_seq:
+            raise InputError(
+                f"{config.pred / extra_seq[0]}: predictions for sequence {extra_seq[0]}, "
+                "which has no ground truth"
+            )
+    pairs = []
+    for seq in sequences:
+        gt_frames = _gt_frames(config.gt, seq)
+        pred_folder = config.pred / seq
+        if not pred_folder.is_dir():
+            raise InputError(f"{pred_folder}: missing predictions for sequence {seq}")
+        pred_frames = list_prediction_frames(pred_folder)
+        missing = sorted(set(gt_frames) - set(pred_frames))
+        if missing:
+            raise InputError(
+                f"{pred_folder}: missing prediction for frame {missing[0]:06d} "
+                f"({len(missing)} of {len(gt_frames)} frames missing)"
+            )
+        extra = sorted(set(pred_frames) - set(gt_frames))
+        if extra:
+            raise InputError(
+                f"{pred_frames[extra[0]]}: extra prediction, frame {extra[0]:06d} has no ground truth"
+            )
+        for frame in sorted(gt_frames):
+            invalid = config.gt / seq / "voxels" / f"{frame:06d}.invalid"
+            if not invalid.is_file():
+                raise InputError(f"{invalid}: missing ground-truth .invalid for frame {frame:06d}")
+            pairs.append(FramePair(seq, frame, gt_frames[frame], invalid, pred_frames[frame]))
+    return pairs
+
+
+def read_gt_labels(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint8]:
+    """Read a ``*_1_1.npy`` completion grid as uint8 (X, Y, Z) class ids (0 empty, 255 ignored)."""
+    try:
+        array = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as err:
+        raise FormatError(f"{path}: not a readable .npy file ({err})") from err
+    if array.shape != grid.dims:
+        raise FormatError(f"{path}: shape {array.shape}, expected {grid.dims}")
+    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+        raise FormatError(f"{path}: dtype {array.dtype}, expected float32 class ids")
+    labels = array.astype(np.uint8)
+    if not np.array_equal(labels, array):
+        raise FormatError(f"{path}: values must be whole class ids in 0..255")
+    return labels
+
+
+def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Run the evaluation; returns the metrics dictionary written to ``--json``."""
+    from converters.predictions import read_prediction
+    from occ_ingest.formats.voxels import read_voxel_bits
+    from occ_ingest.labelmap import load_label_map
+    from occ_ingest.metrics import (
+        OodAccumulator,
+        auroc,
+        average_precision,
+        completion_mask,
+        completion_scores,
+        confusion_matrix,
+        fpr_at_tpr,
+        ood_masks,
+    )
+    from occ_ingest.ood_score import anomaly_score_from_logits
+
+    label_map = load_label_map(config.label_map)
+    if not label_map.anomaly_classes:
+        raise ConfigError(f"label map {label_map.name} lists no anomaly_classes")
+    score_cfg = config.score_config()
+    pairs = pair_frames(config)
+    acc = OodAccumulator(config.radii_voxels)
+    conf: NDArray[np.int64] | None = None
+    with_semantics: bool | None = None
+    n_ignored = 0
+    for i, pair in enumerate(pairs):
+        labels = read_gt_labels(pair.labels)
+        invalid = read_voxel_bits(pair.invalid)
+        pred = read_prediction(pair.prediction)
+        if config.from_logits:
+            if pred.logits is None:
+                raise InputError(f"{pair.prediction}: --from-logits needs a 'logits' array")
+            try:
+                scores = anomaly_score_from_logits(pred.logits, score_cfg)
+            except ConfigError as err:
+                raise ConfigError(f"{pair.prediction}: {err}") from err
+        else:
+            if pred.anomaly_score is None:
+                raise InputError(f"{pair.prediction}: no 'anomaly_score' (use --from-logits to score logits)")
+            scores = pred.anomaly_score
+        masks = ood_masks(labels, invalid, label_map.anomaly_classes, config.radii_voxels)
+        acc.add(scores, masks)
+        semantics = pred.semantic_classes()
+        has_sem = semantics is not None
+        if with_semantics is None:
+            with_semantics = has_sem
+        elif has_sem != with_semantics:
+            state = "has" if has_sem else "lacks"
+            raise InputError(
+                f"{pair.prediction}: {state} semantics/logits unlike frame {pairs[0].frame:06d} "
+                f"of sequence {pairs[0].sequence}; give them for all frames or none"
+            )
+        mask = completion_mask(labels, invalid)
+        n_ignored += int(mask.size - mask.sum())
+        if semantics is not None:
+            frame_conf = confusion_matrix(labels, semantics, mask)
+            conf = frame_conf if conf is None else conf + frame_conf
+        if progress is not None:
+            progress(i + 1, len(pairs))
+
+    plain = acc.plain_counts()
+    result: dict[str, Any] = {
+        "sequences": sorted({p.sequence for p in pairs}),
+        "frames": len(pairs),
+        "label_map": label_map.name,
+        "anomaly_classes": list(label_map.anomaly_classes),
+        "score_source": "logits (occ_ingest.ood_score)" if config.from_logits else "anomaly_score",
+        "ood": {
+            "auroc": auroc(plain),
+            "auprc": average_precision(plain),
+            "fpr95": fpr_at_tpr(plain, 0.95),
+            "positives": plain.n_pos,
+            "negatives": plain.n_neg,
+            "ignored": n_ignored,
+            "definition": OOD_DEFINITION,
+        },
+        "regional": [],
+        "completion": None,
+        "method": {
+            "ood": "exact histogram over distinct scores (float64), runs merged exactly",
+            "histogram_entries": acc.memory_entries(),
+            "distinct_thresholds": int(plain.thresholds.size),
+        },
+        "definitions": {"regional": REGIONAL_DEFINITION, "completion": COMPLETION_DEFINITION},
+    }
+    curves: dict[str, Any] = {"plain": plain, "regional": []}
+    for k, (r_m, r_v) in enumerate(zip(config.radii_m, config.radii_voxels, strict=True)):
+        counts = acc.regional_counts(k)
+        curves["regional"].append((r_m, counts))
+        result["regional"].append(
+            {
+                "radius_m": r_m,
+                "radius_voxels": r_v,
+                "auprc_r": average_precision(counts),
+                "positives": counts.n_pos,
+                "negatives": counts.n_neg,
+            }
+        )
+    if conf is not None:
+        names = label_map.class_names()
+        classes = sorted(c for c in label_map.learning_map_inv if c != 0)
+        comp = completion_scores(conf, classes)
+        result["completion"] = {
+            "iou": comp.iou,
+            "precision": comp.precision,
+            "recall": comp.recall,
+            "miou": comp.miou,
+            "class_iou": {names.get(c, f"class {c}"): v for c, v in comp.class_iou.items()},
+            "class_ids": {names.get(c, f"class {c}"): c for c in comp.class_iou},
+            "gt_voxels": {names.get(c, f"class {c}"): int(conf[c, :].sum()) for c in comp.class_iou},
+        }
+    result["_curves"] = curves
+    return result
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _check_overwrite(path: Path, digest: str, existing_digest: str | None, force: bool) -> None:
+    if path.exists() and not force and existing_digest != digest:
+        raise OutputExistsError(f"{path}: exists and was not written with this config; rerun with --force")
+
+
+def _png_digest(path: Path) -> str | None:
+    try:
+        from PIL import Image
+
+        with Image.open(path) as image:
+            text = getattr(image, "text", {}) or {}
+            value = text.get(DIGEST_KEY)
+            return str(value) if value is not None else None
+    except Exception:
+        return None
+
+
+def check_outputs(config: EvalConfig, force: bool) -> None:
+    """Refuse to overwrite ``--json`` / ``--plot`` files written with another config (unless force)."""
+    from occ_ingest.manifest import config_digest, read_manifest
+
+    digest = config_digest(config)
+    if config.json_path is not None:
+        old = read_manifest(config.json_path)
+        _check_overwrite(config.json_path, digest, (old or {}).get("config_digest"), force)
+    if config.plot_path is not None:
+        existing = _png_digest(config.plot_path) if config.plot_path.exists() else None
+        _check_overwrite(config.plot_path, digest, existing, force)
+
+
+def write_json(config: EvalConfig, result: dict[str, Any]) -> None:
+    """Write the metrics JSON (manifest-style envelope: version, config, inputs, metrics)."""
+    from occ_ingest import atomic
+    from occ_ingest.manifest import build_manifest
+
+    assert config.json_path is not None
+    metrics = {k: v for k, v in result.items() if not k.startswith("_")}
+    data = build_manifest(
+        command="eval", config=config, inputs={"gt": config.gt, "pred": config.pred}, metrics=metrics
+    )
+    atomic.write_text(config.json_path, json.dumps(_json_safe(data), indent=2, allow_nan=False) + "\n")
+
+
+def write_plot(config: EvalConfig, result: dict[str, Any]) -> None:
+    """Write a PNG with the ROC curve and the PR curves (plain and regional)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from occ_ingest import atomic
+    from occ_ingest.manifest import config_digest
+    from occ_ingest.metrics import pr_curve_points, roc_curve_points
+
+    assert config.plot_path is not None
+    curves = result["_curves"]
+    fig = Figure(figsize=(11, 4.8), dpi=100)
+    ax_roc, ax_pr = fig.subplots(1, 2)
+    fpr, tpr = roc_curve_points(curves["plain"])
+    ood = result["ood"]
+    ax_roc.plot(fpr, tpr, label=f"AuROC {_fmt(ood['auroc'])}")
+    ax_roc.plot([0, 1], [0, 1], color="0.7", linestyle=":", linewidth=1)
+    ax_roc.axhline(0.95, color="0.6", linestyle="--", linewidth=0.8)
+    ax_roc.set(
+        xlabel="false positive rate", ylabel="true positive rate", title="ROC", xlim=(0, 1), ylim=(0, 1.01)
+    )
+    recall, precision = pr_curve_points(curves["plain"])
+    ax_pr.plot(recall, precision, label=f"AuPRC {_fmt(ood['auprc'])}")
+    for (r_m, counts), reg in zip(curves["regional"], result["regional"], strict=True):
+        rr, pp = pr_curve_points(counts)
+        ax_pr.plot(rr, pp, linewidth=1, label=f"AuPRC_r r={r_m:g} m {_fmt(reg['auprc_r'])}")
+    ax_pr.set(xlabel="recall", ylabel="precision", title="precision-recall", xlim=(0, 1), ylim=(0, 1.01))
+    for ax in (ax_roc, ax_pr):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right" if ax is ax_roc else "upper right", fontsize=8)
+    fig.suptitle(f"occ-ingest eval: {result['frames']} frames, sequences {', '.join(result['sequences'])}")
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", metadata={DIGEST_KEY: config_digest(config)})
+    atomic.write_bytes(config.plot_path, buffer.getvalue())
+
+
+def _fmt(value: float | None, pct: bool = True) -> str:
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    return f"{100 * value:.2f}" if pct else f"{value:.4f}"
+
+
+def _parse_floats(text: str, option: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError as err:
+        raise ConfigError(f"{option} must be comma-separated numbers, got '{text}'") from err
+
+
+def _parse_ints(text: str | None, option: str) -> tuple[int, ...] | None:
+    if text is None:
+        return None
+    try:
+        return tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError as err:
+        raise ConfigError(f"{option} must be comma-separated class ids, got '{text}'") from err
+
+
+def eval_command(  # noqa: PLR0917 (typer options)
+    gt: Annotated[
+        Path,
+        typer.Option("--gt", help="VAA-STU dataset root (labels/<seq>/*_1_1.npy, <seq>/voxels/*.invalid)."),
+    ],
+    pred: Annotated[
+        Path, typer.Option("--pred", help="Prediction root: PRED/<seq>/NNNNNN.npz or .npy per GT frame.")
+    ],
+    seq: Annotated[
+        list[str] | None,
+        typer.Option("--seq", help="Sequence(s) to evaluate (repeat or comma-separate); default all."),
+    ] = None,
+    radius: Annotated[
+        str,
+        typer.Option("--radius", help="Regional AuPRC_r radii in metres (whole voxels), comma-separated."),
+    ] = "0.8,1.0,1.2",
+    label_map: Annotated[
+        str, typer.Option("--label-map", help="GT label map: occood, stu or a YAML file.")
+    ] = "occood",
+    from_logits: Annotated[
+        bool, typer.Option("--from-logits", help="Score 'logits' with OccOoD's anomaly-sensitive score.")
+    ] = False,
+    class_split: Annotated[
+        str,
+        typer.Option(
+            "--class-split", help="Instance/region split of the logit channels: semantickitti, kitti360."
+        ),
+    ] = "semantickitti",
+    instance_classes: Annotated[
+        str | None, typer.Option("--instance-classes", help="Override: comma-separated instance channels.")
+    ] = None,
+    region_classes: Annotated[
+        str | None, typer.Option("--region-classes", help="Override: comma-separated region channels.")
+    ] = None,
+    region_weight: Annotated[
+        float, typer.Option("--region-weight", help="Weight of region entropy scores.")
+    ] = 0.5,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Write all metrics and definitions to this JSON file.")
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Write ROC and PR curves to this PNG file.")
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite --json/--plot files written with another config.")
+    ] = False,
+) -> int:
+    """Score OoD (AuROC, AuPRC, FPR95, regional AuPRC_r) and scene completion (IoU, mIoU) predictions.
+
+    Every GT frame needs exactly one prediction PRED/<seq>/NNNNNN.npz (keys anomaly_score float
+    (256,256,32), optional semantics uint8 (256,256,32) and logits (K,256,256,32)) or NNNNNN.npy
+    (anomaly_score only). GT 255 and .invalid voxels are ignored. Completion metrics are reported
+    when predictions carry semantics or logits. Metrics are exact (histogram over distinct scores).
+    """
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    sequences = tuple(s.strip() for item in (seq or []) for s in item.split(",") if s.strip())
+    config = EvalConfig(
+        gt=gt,
+        pred=pred,
+        sequences=sequences,
+        radii_m=_parse_floats(radius, "--radius"),
+        label_map=label_map,
+        from_logits=from_logits,
+        class_split=class_split,
+        instance_classes=_parse_ints(instance_classes, "--instance-classes"),
+        region_classes=_parse_ints(region_classes, "--region-classes"),
+        region_weight=region_weight,
+        json_path=json_out,
+        plot_path=plot,
+    )
+    check_outputs(config, force)
+    err = Console(stderr=True)
+    with Progress(
+        TextColumn("evaluating"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("eval", total=None)
+
+        def advance(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        result = evaluate(config, progress=advance)
+    print_table(result)
+    if config.json_path is not None:
+        write_json(config, result)
+    if config.plot_path is not None:
+        write_plot(config, result)
+    return 0
+
+
+def print_table(result: dict[str, Any]) -> None:
+    """Print the metrics as a rich table on stdout."""
+    from rich.console import Console
+    from rich.table import Table
+
+    ood = result["ood"]
+    table = Table(
+        title=f"occ-ingest eval: {result['frames']} frames, sequences {', '.join(result['sequences'])}"
+    )
+    table.add_column("metric")
+    table.add_column("value (%)", justify="right")
+    table.add_column("voxels", justify="right")
+    table.add_row("AuROC", _fmt(ood["auroc"]), f"{ood['positives']} pos / {ood['negatives']} neg")
+    table.add_row("AuPRC", _fmt(ood["auprc"]), "")
+    table.add_row("FPR95", _fmt(ood["fpr95"]), "")
+    for reg in result["regional"]:
+        table.add_row(
+            f"AuPRC_r {reg['radius_m']:g} m ({reg['radius_voxels']} vox)",
+            _fmt(reg["auprc_r"]),
+            f"{reg['positives']} pos / {reg['negatives']} neg",
+        )
+    comp = result["completion"]
+    if comp is not None:
+        table.add_row("IoU (occupancy)", _fmt(comp["iou"]), "")
+        table.add_row("precision / recall", f"{_fmt(comp['precision'])} / {_fmt(comp['recall'])}", "")
+        for name, value in comp["class_iou"].items():
+            table.add_row(f"IoU {name}", _fmt(value), str(comp["gt_voxels"][name]))
+        table.add_row("mIoU", _fmt(comp["miou"]), "")
+    Console().print(table)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``eval`` to the app."""
+    app.command("eval")(eval_command)

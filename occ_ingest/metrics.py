@@ -1,0 +1,437 @@
+"""Pure metric functions of ``occ-ingest eval``: voxel OoD detection and scene completion.
+
+OoD detection (AuROC, AP, FPR95, regional AuPRC_r) is computed from an **exact histogram over
+distinct scores**: every frame contributes sorted (distinct score, count) runs per voxel category,
+runs are merged exactly (same score -> counts added; no binning, no rounding beyond the cast of
+the input scores to float64, which is exact for float16/32/64). Memory therefore grows with the
+number of distinct score values seen, never with frames x voxels once scores repeat, and the
+results equal scikit-learn's ``roc_auc_score`` / ``average_precision_score`` on the concatenated
+arrays (ties included: a group of equal scores is one threshold).
+
+Definitions (P positives, N negatives, thresholds t = distinct scores in decreasing order,
+TP(t) / FP(t) = voxels with score >= t):
+- AuROC: trapezoidal area under (FPR, TPR) through (0, 0) and every threshold.
+- AP (AuPRC): sum over thresholds of (R(t) - R(t_prev)) * Prec(t), Prec = TP / (TP + FP), R = TP / P.
+- FPR95: FP(t) / N at the largest threshold t with TP(t) >= 0.95 P (no interpolation).
+- AuPRC_r: AP after growing the anomaly ground truth by a cube of half-size r voxels
+  (Chebyshev distance <= r, the (2r+1)^3 all-ones kernel of OccOoD's ``test_ood.py``) into voxels
+  that are empty or ignored (255 / invalid); grown voxels count as positives, the rest as before.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from occ_ingest.errors import ConfigError
+
+IGNORE = 255
+EMPTY = 0
+
+
+# --------------------------------------------------------------------------------------------------
+# Exact streaming histogram
+# --------------------------------------------------------------------------------------------------
+
+
+def _merge_runs(
+    runs: Sequence[tuple[NDArray[np.float64], NDArray[np.int64]]],
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Merge sorted (distinct value, count) runs into one: equal values have their counts added."""
+    if len(runs) == 1:
+        return runs[0]
+    values = np.concatenate([r[0] for r in runs])
+    counts = np.concatenate([r[1] for r in runs])
+    # Stable sort (timsort) of concatenated sorted runs is a linear merge.
+    order = np.argsort(values, kind="stable")
+    values = values[order]
+    counts = counts[order]
+    starts = np.flatnonzero(np.concatenate(([True], values[1:] != values[:-1])))
+    return values[starts], np.add.reduceat(counts, starts)
+
+
+class ScoreHistogram:
+    """Exact histogram of scores: sorted distinct values (float64) with int64 counts.
+
+    Runs are kept on a stack and merged like a binary counter (a run is merged into its
+    predecessor while the predecessor is not larger), so adding F frames costs O(n log F).
+    """
+
+    def __init__(self) -> None:
+        self._runs: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
+
+    def add(self, scores: NDArray[np.floating]) -> None:
+        """Add (n,) scores (any float dtype; NaN is not allowed)."""
+        flat = np.asarray(scores).reshape(-1)
+        if flat.size == 0:
+            return
+        values, counts = np.unique(flat, return_counts=True)
+        self.add_counts(values.astype(np.float64), counts.astype(np.int64))
+
+    def add_counts(self, values: NDArray[np.float64], counts: NDArray[np.int64]) -> None:
+        """Add a sorted run of distinct ``values`` with their ``counts``."""
+        if values.size == 0:
+            return
+        self._runs.append((values, counts))
+        while len(self._runs) >= 2 and self._runs[-2][0].size <= self._runs[-1][0].size:
+            last = self._runs.pop()
+            self._runs[-1] = _merge_runs([self._runs[-1], last])
+
+    def result(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """(distinct values ascending, counts); empty arrays when nothing was added."""
+        if not self._runs:
+            return np.zeros(0), np.zeros(0, dtype=np.int64)
+        merged = _merge_runs(self._runs)
+        self._runs = [merged]
+        return merged
+
+    @property
+    def n_distinct_stored(self) -> int:
+        """Number of (value, count) entries held (>= distinct values; a memory measure)."""
+        return sum(r[0].size for r in self._runs)
+
+
+@dataclass(frozen=True)
+class BinaryCounts:
+    """Positive / negative counts per distinct score, scores in DECREASING order.
+
+    Attributes:
+        thresholds: (T,) distinct scores, decreasing.
+        pos: (T,) positives with exactly that score.
+        neg: (T,) negatives with exactly that score.
+    """
+
+    thresholds: NDArray[np.float64]
+    pos: NDArray[np.int64]
+    neg: NDArray[np.int64]
+
+    @property
+    def n_pos(self) -> int:
+        """P."""
+        return int(self.pos.sum())
+
+    @property
+    def n_neg(self) -> int:
+        """N."""
+        return int(self.neg.sum())
+
+
+def combine_histograms(
+    positives: Sequence[ScoreHistogram], negatives: Sequence[ScoreHistogram]
+) -> BinaryCounts:
+    """Union of the histograms' values with summed positive and negative counts per value."""
+    values: list[NDArray[np.float64]] = []
+    pos: list[NDArray[np.int64]] = []
+    neg: list[NDArray[np.int64]] = []
+    for hist, is_pos in [(h, True) for h in positives] + [(h, False) for h in negatives]:
+        v, c = hist.result()
+        values.append(v)
+        pos.append(c if is_pos else np.zeros_like(c))
+        neg.append(np.zeros_like(c) if is_pos else c)
+    all_values = np.concatenate(values) if values else np.zeros(0)
+    if all_values.size == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return BinaryCounts(np.zeros(0), empty, empty)
+    pos_all = np.concatenate(pos)
+    neg_all = np.concatenate(neg)
+    order = np.argsort(all_values, kind="stable")[::-1]
+    all_values = all_values[order]
+    starts = np.flatnonzero(np.concatenate(([True], all_values[1:] != all_values[:-1])))
+    return BinaryCounts(
+        thresholds=all_values[starts],
+        pos=np.add.reduceat(pos_all[order], starts),
+        neg=np.add.reduceat(neg_all[order], starts),
+    )
+
+
+def binary_counts(scores: NDArray[np.floating], labels: NDArray[np.generic]) -> BinaryCounts:
+    """:class:`BinaryCounts` of (n,) scores with (n,) labels (non-zero = positive)."""
+    s = np.asarray(scores).reshape(-1)
+    y = np.asarray(labels).reshape(-1) != 0
+    hp, hn = ScoreHistogram(), ScoreHistogram()
+    hp.add(s[y])
+    hn.add(s[~y])
+    return combine_histograms([hp], [hn])
+
+
+# --------------------------------------------------------------------------------------------------
+# OoD metrics from counts
+# --------------------------------------------------------------------------------------------------
+
+
+def _cumulative(counts: BinaryCounts) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    keep = (counts.pos + counts.neg) > 0
+    return (
+        np.cumsum(counts.pos[keep]).astype(np.float64),
+        np.cumsum(counts.neg[keep]).astype(np.float64),
+    )
+
+
+def auroc(counts: BinaryCounts) -> float:
+    """Area under the ROC curve (trapezoids through every distinct threshold); NaN if P or N is 0."""
+    tp, fp = _cumulative(counts)
+    if tp.size == 0 or tp[-1] == 0 or fp[-1] == 0:
+        return float("nan")
+    tp0 = np.concatenate(([0.0], tp))
+    fp0 = np.concatenate(([0.0], fp))
+    area2 = np.sum(np.diff(fp0) * (tp0[1:] + tp0[:-1]))
+    return float(area2 / (2.0 * tp[-1] * fp[-1]))
+
+
+def average_precision(counts: BinaryCounts) -> float:
+    """AP = sum of (R_t - R_prev) * Prec_t over distinct thresholds (scikit-learn's definition)."""
+    keep = (counts.pos + counts.neg) > 0
+    pos = counts.pos[keep].astype(np.float64)
+    tp, fp = _cumulative(counts)
+    if tp.size == 0 or tp[-1] == 0:
+        return float("nan")
+    precision = tp / (tp + fp)
+    return float(np.sum(pos / tp[-1] * precision))
+
+
+def fpr_at_tpr(counts: BinaryCounts, tpr: float = 0.95) -> float:
+    """FPR at the largest threshold whose TPR reaches ``tpr`` (TP >= tpr * P); NaN if P or N is 0."""
+    tp, fp = _cumulative(counts)
+    if tp.size == 0 or tp[-1] == 0 or fp[-1] == 0:
+        return float("nan")
+    # Compare in integers where possible: TP * 100 >= round(tpr * 100) * P for percentages.
+    pct = tpr * 100.0
+    exact = abs(pct - round(pct)) < 1e-9
+    reached = tp * 100.0 >= round(pct) * tp[-1] if exact else tp >= tpr * tp[-1]
+    first = int(np.argmax(reached))
+    return float(fp[first] / fp[-1])
+
+
+def roc_curve_points(counts: BinaryCounts, max_points: int = 2000) -> tuple[NDArray[np.float64], ...]:
+    """(FPR, TPR) through (0, 0) and the thresholds, thinned to about ``max_points`` for plots."""
+    tp, fp = _cumulative(counts)
+    if tp.size == 0 or tp[-1] == 0 or fp[-1] == 0:
+        return np.zeros(0), np.zeros(0)
+    fpr = np.concatenate(([0.0], fp / fp[-1]))
+    tpr = np.concatenate(([0.0], tp / tp[-1]))
+    idx = _thin(fpr.size, max_points)
+    return fpr[idx], tpr[idx]
+
+
+def pr_curve_points(counts: BinaryCounts, max_points: int = 2000) -> tuple[NDArray[np.float64], ...]:
+    """(recall, precision) at the thresholds, thinned to about ``max_points`` for plots."""
+    tp, fp = _cumulative(counts)
+    if tp.size == 0 or tp[-1] == 0:
+        return np.zeros(0), np.zeros(0)
+    recall = tp / tp[-1]
+    precision = tp / (tp + fp)
+    idx = _thin(recall.size, max_points)
+    return recall[idx], precision[idx]
+
+
+def _thin(n: int, max_points: int) -> NDArray[np.int64]:
+    if n <= max_points:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, max_points).round().astype(np.int64))
+
+
+# --------------------------------------------------------------------------------------------------
+# Ground-truth categories and regional dilation
+# --------------------------------------------------------------------------------------------------
+
+
+def radius_to_voxels(radius_m: float, voxel_size: float = 0.2) -> int:
+    """Dilation half-size in voxels for a radius in metres (0.8/1.0/1.2 m -> 4/5/6 at 0.2 m)."""
+    steps = radius_m / voxel_size
+    if not np.isfinite(steps) or steps < 0.5 or abs(steps - round(steps)) > 1e-6:
+        raise ConfigError(f"radius {radius_m} m is not a positive whole number of {voxel_size} m voxels")
+    return round(steps)
+
+
+def dilate_cube(mask: NDArray[np.bool_], radius: int) -> NDArray[np.bool_]:
+    """Grow a bool (X, Y, Z) mask by a (2r+1)^3 cube (Chebyshev distance <= r); no wrap at borders.
+
+    Only the bounding box of the mask plus r is filtered, so small anomalies are cheap.
+    """
+    from scipy.ndimage import maximum_filter
+
+    mask = np.asarray(mask, dtype=bool)
+    out = np.zeros_like(mask)
+    if radius < 0:
+        raise ConfigError(f"dilation radius must be >= 0 voxels, got {radius}")
+    if not mask.any():
+        return out
+    lo, hi = [], []
+    for axis in range(mask.ndim):
+        other = tuple(a for a in range(mask.ndim) if a != axis)
+        nz = np.flatnonzero(mask.any(axis=other))
+        lo.append(max(int(nz[0]) - radius, 0))
+        hi.append(min(int(nz[-1]) + radius + 1, mask.shape[axis]))
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    grown = maximum_filter(mask[box].view(np.uint8), size=2 * radius + 1, mode="constant", cval=0)
+    out[box] = grown.astype(bool)
+    return out
+
+
+@dataclass(frozen=True)
+class OodMasks:
+    """Voxel categories of one frame for the OoD metrics (all bool (X, Y, Z), pairwise disjoint).
+
+    Attributes:
+        positive: anomaly voxels (valid, class in ``anomaly_classes``).
+        negative: in-distribution voxels outside every dilation ring (valid, not 255, not anomaly).
+        ring_empty: per radius k, empty voxels first reached at radius k (negatives for the plain
+            metrics and for radii < k, positives for radii >= k).
+        ring_ignored: per radius k, ignored/invalid voxels first reached at radius k (excluded from
+            the plain metrics and radii < k, positives for radii >= k).
+    """
+
+    positive: NDArray[np.bool_]
+    negative: NDArray[np.bool_]
+    ring_empty: tuple[NDArray[np.bool_], ...]
+    ring_ignored: tuple[NDArray[np.bool_], ...]
+
+
+def ood_masks(
+    labels: NDArray[np.number],
+    invalid: NDArray[np.bool_] | None,
+    anomaly_classes: Sequence[int],
+    radii_voxels: Sequence[int] = (),
+) -> OodMasks:
+    """Split a frame's voxels into OoD categories.
+
+    Args:
+        labels: (X, Y, Z) completion classes (the ``*_1_1.npy`` grid: 0 empty, 255 ignored).
+        invalid: (X, Y, Z) bool ``.invalid`` grid or None; invalid voxels are ignored.
+        anomaly_classes: class ids that are anomalies (OoD positives).
+        radii_voxels: increasing dilation half-sizes in voxels for AuPRC_r.
+    """
+    radii = list(radii_voxels)
+    if any(b <= a for a, b in itertools.pairwise(radii)):
+        raise ConfigError(f"dilation radii must be strictly increasing, got {radii}")
+    lab = np.asarray(labels)
+    ignored = lab == IGNORE
+    if invalid is not None:
+        ignored |= np.asarray(invalid, dtype=bool)
+    anomaly = np.isin(lab, np.asarray(anomaly_classes)) & ~ignored
+    in_dist = ~ignored & ~anomaly
+    grow_into = (lab == EMPTY) | ignored
+    rings_e: list[NDArray[np.bool_]] = []
+    rings_i: list[NDArray[np.bool_]] = []
+    reached = np.zeros_like(anomaly)
+    negative = in_dist
+    for r in radii:
+        grown = dilate_cube(anomaly, r) & grow_into & ~anomaly
+        new = grown & ~reached
+        reached |= grown
+        rings_e.append(new & ~ignored)
+        rings_i.append(new & ignored)
+        negative = negative & ~new
+    return OodMasks(anomaly, negative, tuple(rings_e), tuple(rings_i))
+
+
+class OodAccumulator:
+    """Streams frames into exact per-category score histograms; yields the OoD metrics.
+
+    Memory: one (float64 value, int64 count) pair per distinct score per category.
+    """
+
+    def __init__(self, radii_voxels: Sequence[int] = ()) -> None:
+        self.radii_voxels = tuple(int(r) for r in radii_voxels)
+        self.positive = ScoreHistogram()
+        self.negative = ScoreHistogram()
+        self.ring_empty = [ScoreHistogram() for _ in self.radii_voxels]
+        self.ring_ignored = [ScoreHistogram() for _ in self.radii_voxels]
+        self.frames = 0
+
+    def add(self, scores: NDArray[np.floating], masks: OodMasks) -> None:
+        """Add one frame: (X, Y, Z) scores and its :func:`ood_masks`."""
+        s = np.asarray(scores)
+        self.positive.add(s[masks.positive])
+        self.negative.add(s[masks.negative])
+        for k in range(len(self.radii_voxels)):
+            self.ring_empty[k].add(s[masks.ring_empty[k]])
+            self.ring_ignored[k].add(s[masks.ring_ignored[k]])
+        self.frames += 1
+
+    def plain_counts(self) -> BinaryCounts:
+        """Counts of the plain (undilated) problem: anomaly vs in-distribution."""
+        return combine_histograms([self.positive], [self.negative, *self.ring_empty])
+
+    def regional_counts(self, k: int) -> BinaryCounts:
+        """Counts after dilation by ``radii_voxels[k]``."""
+        pos = [self.positive, *self.ring_empty[: k + 1], *self.ring_ignored[: k + 1]]
+        return combine_histograms(pos, [self.negative, *self.ring_empty[k + 1 :]])
+
+    def memory_entries(self) -> int:
+        """Total (value, count) entries held by all histograms."""
+        hists = [self.positive, self.negative, *self.ring_empty, *self.ring_ignored]
+        return sum(h.n_distinct_stored for h in hists)
+
+
+# --------------------------------------------------------------------------------------------------
+# Scene completion (SemanticKITTI protocol, semantic-kitti-api evaluate_completion.py)
+# --------------------------------------------------------------------------------------------------
+
+
+def completion_mask(labels: NDArray[np.number], invalid: NDArray[np.bool_] | None) -> NDArray[np.bool_]:
+    """Voxels that count: label != 255 and not invalid."""
+    mask = np.asarray(labels) != IGNORE
+    if invalid is not None:
+        mask &= ~np.asarray(invalid, dtype=bool)
+    return mask
+
+
+def confusion_matrix(
+    labels: NDArray[np.number], pred: NDArray[np.integer], mask: NDArray[np.bool_]
+) -> NDArray[np.int64]:
+    """(256, 256) int64 counts conf[gt, pred] over ``mask`` (class ids 0..255)."""
+    gt = np.asarray(labels)[mask].astype(np.int64)
+    pr = np.asarray(pred)[mask].astype(np.int64)
+    if gt.size and (gt.min() < 0 or gt.max() > 255 or pr.min() < 0 or pr.max() > 255):
+        raise ConfigError("completion classes must be in 0..255")
+    return np.bincount(gt * 256 + pr, minlength=256 * 256).reshape(256, 256)
+
+
+@dataclass(frozen=True)
+class CompletionScores:
+    """Scene-completion scores of a confusion matrix.
+
+    Attributes:
+        iou: occupancy IoU (any class != 0 is occupied) = TP / (TP + FP + FN).
+        precision, recall: occupancy precision and recall.
+        class_iou: class id -> IoU = TP / (TP + FP + FN + 1e-15) (0 when the class is absent).
+        miou: mean of ``class_iou`` over the listed classes (empty excluded).
+    """
+
+    iou: float
+    precision: float
+    recall: float
+    class_iou: dict[int, float]
+    miou: float
+
+
+def completion_scores(conf: NDArray[np.int64], classes: Sequence[int]) -> CompletionScores:
+    """Occupancy IoU / precision / recall and per-class IoU / mIoU from ``conf[gt, pred]``.
+
+    Args:
+        conf: (C, C) confusion, rows = ground truth, columns = prediction.
+        classes: the semantic classes to score (class 0, empty, is skipped).
+    """
+    c = np.asarray(conf, dtype=np.float64)
+    occ_tp = c[1:, 1:].sum()
+    occ_gt = c[1:, :].sum()
+    occ_pred = c[:, 1:].sum()
+    union = occ_gt + occ_pred - occ_tp
+    iou = occ_tp / union if union > 0 else float("nan")
+    precision = occ_tp / occ_pred if occ_pred > 0 else float("nan")
+    recall = occ_tp / occ_gt if occ_gt > 0 else float("nan")
+    class_iou: dict[int, float] = {}
+    for cls in classes:
+        if cls == EMPTY:
+            continue
+        tp = c[cls, cls]
+        fn = c[cls, :].sum() - tp
+        fp = c[:, cls].sum() - tp
+        class_iou[int(cls)] = float(tp / (tp + fp + fn + 1e-15))
+    miou = float(np.mean(list(class_iou.values()))) if class_iou else float("nan")
+    return CompletionScores(float(iou), float(precision), float(recall), class_iou, miou)
