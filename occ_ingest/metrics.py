@@ -20,8 +20,9 @@ TP(t) / FP(t) = voxels with score >= t):
 
 from __future__ import annotations
 
+import functools
 import itertools
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,31 +39,49 @@ EMPTY = 0
 # --------------------------------------------------------------------------------------------------
 
 
+def _sorted_groups(
+    values: Sequence[NDArray[np.float64]],
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
+    """Sort the concatenation of sorted runs; returns (union ascending, order, group of each sorted item).
+
+    A stable sort (timsort) of concatenated sorted runs is a k-way merge: O(n log k).
+    """
+    cat = np.concatenate(values) if len(values) > 1 else values[0]
+    order = np.argsort(cat, kind="stable")
+    ordered = cat[order]
+    new = np.empty(ordered.size, dtype=bool)
+    new[:1] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=new[1:])
+    group = np.cumsum(new) - 1
+    return ordered[new], order, group
+
+
 def _merge_runs(
     runs: Sequence[tuple[NDArray[np.float64], NDArray[np.int64]]],
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Merge sorted (distinct value, count) runs into one: equal values have their counts added."""
     if len(runs) == 1:
         return runs[0]
-    values = np.concatenate([r[0] for r in runs])
-    counts = np.concatenate([r[1] for r in runs])
-    # Stable sort (timsort) of concatenated sorted runs is a linear merge.
-    order = np.argsort(values, kind="stable")
-    values = values[order]
-    counts = counts[order]
-    starts = np.flatnonzero(np.concatenate(([True], values[1:] != values[:-1])))
-    return values[starts], np.add.reduceat(counts, starts)
+    union, order, group = _sorted_groups([r[0] for r in runs])
+    counts = np.concatenate([r[1] for r in runs])[order]
+    starts = np.flatnonzero(np.diff(group, prepend=-1))
+    return union, np.add.reduceat(counts, starts)
 
 
 class ScoreHistogram:
     """Exact histogram of scores: sorted distinct values (float64) with int64 counts.
 
-    Runs are kept on a stack and merged like a binary counter (a run is merged into its
-    predecessor while the predecessor is not larger), so adding F frames costs O(n log F).
+    Each frame adds one sorted run; all runs are merged into one (a k-way merge) whenever the
+    stored entries exceed twice the size of the last merge and ``min_merge_entries``. Memory stays
+    within about twice the number of distinct values (plus ``min_merge_entries``); merge work is
+    O(n log k) per merge and geometric in total.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, min_merge_entries: int = 4_000_000) -> None:
         self._runs: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
+        self._stored = 0
+        self._merged_size = 0
+        self.min_merge_entries = int(min_merge_entries)
 
     def add(self, scores: NDArray[np.floating]) -> None:
         """Add (n,) scores (any float dtype; NaN is not allowed)."""
@@ -77,22 +96,26 @@ class ScoreHistogram:
         if values.size == 0:
             return
         self._runs.append((values, counts))
-        while len(self._runs) >= 2 and self._runs[-2][0].size <= self._runs[-1][0].size:
-            last = self._runs.pop()
-            self._runs[-1] = _merge_runs([self._runs[-1], last])
+        self._stored += values.size
+        if self._stored > max(2 * self._merged_size, self.min_merge_entries):
+            self._compact()
+
+    def _compact(self) -> None:
+        merged = _merge_runs(self._runs)
+        self._runs = [merged]
+        self._stored = self._merged_size = merged[0].size
 
     def result(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """(distinct values ascending, counts); empty arrays when nothing was added."""
         if not self._runs:
             return np.zeros(0), np.zeros(0, dtype=np.int64)
-        merged = _merge_runs(self._runs)
-        self._runs = [merged]
-        return merged
+        self._compact()
+        return self._runs[0]
 
     @property
     def n_distinct_stored(self) -> int:
         """Number of (value, count) entries held (>= distinct values; a memory measure)."""
-        return sum(r[0].size for r in self._runs)
+        return self._stored
 
 
 @dataclass(frozen=True)
@@ -109,6 +132,13 @@ class BinaryCounts:
     pos: NDArray[np.int64]
     neg: NDArray[np.int64]
 
+    @functools.cached_property
+    def cumulative(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """(pos, TP, FP) over the thresholds that hold at least one voxel, as float64."""
+        keep = (self.pos + self.neg) > 0
+        pos = self.pos[keep].astype(np.float64)
+        return pos, np.cumsum(pos), np.cumsum(self.neg[keep].astype(np.float64))
+
     @property
     def n_pos(self) -> int:
         """P."""
@@ -124,28 +154,51 @@ def combine_histograms(
     positives: Sequence[ScoreHistogram], negatives: Sequence[ScoreHistogram]
 ) -> BinaryCounts:
     """Union of the histograms' values with summed positive and negative counts per value."""
-    values: list[NDArray[np.float64]] = []
-    pos: list[NDArray[np.int64]] = []
-    neg: list[NDArray[np.int64]] = []
-    for hist, is_pos in [(h, True) for h in positives] + [(h, False) for h in negatives]:
-        v, c = hist.result()
-        values.append(v)
-        pos.append(c if is_pos else np.zeros_like(c))
-        neg.append(np.zeros_like(c) if is_pos else c)
-    all_values = np.concatenate(values) if values else np.zeros(0)
-    if all_values.size == 0:
-        empty = np.zeros(0, dtype=np.int64)
-        return BinaryCounts(np.zeros(0), empty, empty)
-    pos_all = np.concatenate(pos)
-    neg_all = np.concatenate(neg)
-    order = np.argsort(all_values, kind="stable")[::-1]
-    all_values = all_values[order]
-    starts = np.flatnonzero(np.concatenate(([True], all_values[1:] != all_values[:-1])))
-    return BinaryCounts(
-        thresholds=all_values[starts],
-        pos=np.add.reduceat(pos_all[order], starts),
-        neg=np.add.reduceat(neg_all[order], starts),
+    n = len(positives)
+    return combine_aligned(
+        aligned_histograms([*positives, *negatives]), range(n), range(n, n + len(negatives))
     )
+
+
+@dataclass(frozen=True)
+class AlignedHistograms:
+    """Several histograms on one shared sorted value axis.
+
+    Attributes:
+        values: (T,) union of all distinct values, ascending.
+        index: per histogram, positions of its values in ``values``.
+        counts: per histogram, its counts.
+    """
+
+    values: NDArray[np.float64]
+    index: tuple[NDArray[np.int64], ...]
+    counts: tuple[NDArray[np.int64], ...]
+
+
+def aligned_histograms(hists: Sequence[ScoreHistogram]) -> AlignedHistograms:
+    """Put histograms on their common value axis (one k-way merge)."""
+    results = [h.result() for h in hists]
+    if not any(r[0].size for r in results):
+        return AlignedHistograms(np.zeros(0), tuple(r[1] for r in results), tuple(r[1] for r in results))
+    union, order, group = _sorted_groups([r[0] for r in results])
+    position = np.empty_like(group)
+    position[order] = group
+    bounds = np.cumsum([0] + [r[0].size for r in results])
+    index = tuple(position[bounds[i] : bounds[i + 1]] for i in range(len(results)))
+    return AlignedHistograms(values=union, index=index, counts=tuple(r[1] for r in results))
+
+
+def combine_aligned(
+    aligned: AlignedHistograms, positives: Iterable[int], negatives: Iterable[int]
+) -> BinaryCounts:
+    """:class:`BinaryCounts` with the histograms numbered ``positives`` / ``negatives`` pooled."""
+    n = aligned.values.size
+    pos = np.zeros(n, dtype=np.int64)
+    neg = np.zeros(n, dtype=np.int64)
+    for target, ids in ((pos, positives), (neg, negatives)):
+        for i in ids:
+            target[aligned.index[i]] += aligned.counts[i]  # indices are distinct within a histogram
+    return BinaryCounts(thresholds=aligned.values[::-1], pos=pos[::-1], neg=neg[::-1])
 
 
 def binary_counts(scores: NDArray[np.floating], labels: NDArray[np.generic]) -> BinaryCounts:
@@ -164,11 +217,7 @@ def binary_counts(scores: NDArray[np.floating], labels: NDArray[np.generic]) -> 
 
 
 def _cumulative(counts: BinaryCounts) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    keep = (counts.pos + counts.neg) > 0
-    return (
-        np.cumsum(counts.pos[keep]).astype(np.float64),
-        np.cumsum(counts.neg[keep]).astype(np.float64),
-    )
+    return counts.cumulative[1], counts.cumulative[2]
 
 
 def auroc(counts: BinaryCounts) -> float:
@@ -184,9 +233,7 @@ def auroc(counts: BinaryCounts) -> float:
 
 def average_precision(counts: BinaryCounts) -> float:
     """AP = sum of (R_t - R_prev) * Prec_t over distinct thresholds (scikit-learn's definition)."""
-    keep = (counts.pos + counts.neg) > 0
-    pos = counts.pos[keep].astype(np.float64)
-    tp, fp = _cumulative(counts)
+    pos, tp, fp = counts.cumulative
     if tp.size == 0 or tp[-1] == 0:
         return float("nan")
     precision = tp / (tp + fp)
@@ -247,6 +294,18 @@ def radius_to_voxels(radius_m: float, voxel_size: float = 0.2) -> int:
     return round(steps)
 
 
+def _bounding_box(mask: NDArray[np.bool_], margin: int) -> tuple[slice, ...] | None:
+    """Slices of the mask's bounding box grown by ``margin`` (clipped to the array); None if empty."""
+    flat = np.flatnonzero(mask)
+    if flat.size == 0:
+        return None
+    coords = np.unravel_index(flat, mask.shape)
+    return tuple(
+        slice(max(int(c.min()) - margin, 0), min(int(c.max()) + margin + 1, n))
+        for c, n in zip(coords, mask.shape, strict=True)
+    )
+
+
 def dilate_cube(mask: NDArray[np.bool_], radius: int) -> NDArray[np.bool_]:
     """Grow a bool (X, Y, Z) mask by a (2r+1)^3 cube (Chebyshev distance <= r); no wrap at borders.
 
@@ -258,15 +317,9 @@ def dilate_cube(mask: NDArray[np.bool_], radius: int) -> NDArray[np.bool_]:
     out = np.zeros_like(mask)
     if radius < 0:
         raise ConfigError(f"dilation radius must be >= 0 voxels, got {radius}")
-    if not mask.any():
+    box = _bounding_box(mask, radius)
+    if box is None:
         return out
-    lo, hi = [], []
-    for axis in range(mask.ndim):
-        other = tuple(a for a in range(mask.ndim) if a != axis)
-        nz = np.flatnonzero(mask.any(axis=other))
-        lo.append(max(int(nz[0]) - radius, 0))
-        hi.append(min(int(nz[-1]) + radius + 1, mask.shape[axis]))
-    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
     grown = maximum_filter(mask[box].view(np.uint8), size=2 * radius + 1, mode="constant", cval=0)
     out[box] = grown.astype(bool)
     return out
@@ -279,16 +332,16 @@ class OodMasks:
     Attributes:
         positive: anomaly voxels (valid, class in ``anomaly_classes``).
         negative: in-distribution voxels outside every dilation ring (valid, not 255, not anomaly).
-        ring_empty: per radius k, empty voxels first reached at radius k (negatives for the plain
-            metrics and for radii < k, positives for radii >= k).
-        ring_ignored: per radius k, ignored/invalid voxels first reached at radius k (excluded from
-            the plain metrics and radii < k, positives for radii >= k).
+        ring_empty: per radius k, C-order flat indices of the empty voxels first reached at
+            radius k (negatives for the plain metrics and for radii < k, positives for radii >= k).
+        ring_ignored: per radius k, flat indices of the ignored/invalid voxels first reached at
+            radius k (excluded from the plain metrics and radii < k, positives for radii >= k).
     """
 
     positive: NDArray[np.bool_]
     negative: NDArray[np.bool_]
-    ring_empty: tuple[NDArray[np.bool_], ...]
-    ring_ignored: tuple[NDArray[np.bool_], ...]
+    ring_empty: tuple[NDArray[np.int64], ...]
+    ring_ignored: tuple[NDArray[np.int64], ...]
 
 
 def ood_masks(
@@ -312,20 +365,33 @@ def ood_masks(
     ignored = lab == IGNORE
     if invalid is not None:
         ignored |= np.asarray(invalid, dtype=bool)
-    anomaly = np.isin(lab, np.asarray(anomaly_classes)) & ~ignored
-    in_dist = ~ignored & ~anomaly
-    grow_into = (lab == EMPTY) | ignored
-    rings_e: list[NDArray[np.bool_]] = []
-    rings_i: list[NDArray[np.bool_]] = []
-    reached = np.zeros_like(anomaly)
-    negative = in_dist
+    classes = [int(c) for c in anomaly_classes]
+    anomaly = lab == classes[0] if len(classes) == 1 else np.isin(lab, classes)
+    anomaly &= ~ignored
+    negative = ~(ignored | anomaly)
+    rings_e: list[NDArray[np.int64]] = []
+    rings_i: list[NDArray[np.int64]] = []
+    box = _bounding_box(anomaly, max(radii, default=0)) if radii else None
+    if box is None:
+        empty = np.zeros(0, dtype=np.int64)
+        return OodMasks(anomaly, negative, (empty,) * len(radii), (empty,) * len(radii))
+    offset = [b.start for b in box]
+    # Everything within r_max of an anomaly lies inside the box, so the dilation is done there.
+    from scipy.ndimage import maximum_filter
+
+    anomaly_b = anomaly[box]
+    ignored_b = ignored[box]
+    grow_into_b = ((lab[box] == EMPTY) | ignored_b) & ~anomaly_b
+    reached_b = np.zeros_like(anomaly_b)
     for r in radii:
-        grown = dilate_cube(anomaly, r) & grow_into & ~anomaly
-        new = grown & ~reached
-        reached |= grown
-        rings_e.append(new & ~ignored)
-        rings_i.append(new & ignored)
-        negative = negative & ~new
+        grown_b = maximum_filter(anomaly_b.view(np.uint8), size=2 * r + 1, mode="constant", cval=0)
+        new_b = grown_b.astype(bool) & grow_into_b & ~reached_b
+        reached_b |= new_b
+        for part, out in ((new_b & ~ignored_b, rings_e), (new_b & ignored_b, rings_i)):
+            local = np.nonzero(part)
+            glob = tuple(c + o for c, o in zip(local, offset, strict=True))
+            out.append(np.ravel_multi_index(glob, anomaly.shape).astype(np.int64))
+    negative[box] &= ~reached_b
     return OodMasks(anomaly, negative, tuple(rings_e), tuple(rings_i))
 
 
@@ -342,25 +408,36 @@ class OodAccumulator:
         self.ring_empty = [ScoreHistogram() for _ in self.radii_voxels]
         self.ring_ignored = [ScoreHistogram() for _ in self.radii_voxels]
         self.frames = 0
+        self._aligned_cache: tuple[int, AlignedHistograms] | None = None
 
     def add(self, scores: NDArray[np.floating], masks: OodMasks) -> None:
         """Add one frame: (X, Y, Z) scores and its :func:`ood_masks`."""
         s = np.asarray(scores)
+        flat = s.reshape(-1)
         self.positive.add(s[masks.positive])
         self.negative.add(s[masks.negative])
         for k in range(len(self.radii_voxels)):
-            self.ring_empty[k].add(s[masks.ring_empty[k]])
-            self.ring_ignored[k].add(s[masks.ring_ignored[k]])
+            self.ring_empty[k].add(flat[masks.ring_empty[k]])
+            self.ring_ignored[k].add(flat[masks.ring_ignored[k]])
         self.frames += 1
+
+    def _aligned(self) -> AlignedHistograms:
+        # Histogram numbers: 0 positive, 1 negative, 2.. ring_empty, 2+R.. ring_ignored.
+        if self._aligned_cache is None or self._aligned_cache[0] != self.frames:
+            hists = [self.positive, self.negative, *self.ring_empty, *self.ring_ignored]
+            self._aligned_cache = (self.frames, aligned_histograms(hists))
+        return self._aligned_cache[1]
 
     def plain_counts(self) -> BinaryCounts:
         """Counts of the plain (undilated) problem: anomaly vs in-distribution."""
-        return combine_histograms([self.positive], [self.negative, *self.ring_empty])
+        r = len(self.radii_voxels)
+        return combine_aligned(self._aligned(), [0], [1, *range(2, 2 + r)])
 
     def regional_counts(self, k: int) -> BinaryCounts:
         """Counts after dilation by ``radii_voxels[k]``."""
-        pos = [self.positive, *self.ring_empty[: k + 1], *self.ring_ignored[: k + 1]]
-        return combine_histograms(pos, [self.negative, *self.ring_empty[k + 1 :]])
+        r = len(self.radii_voxels)
+        pos = [0, *range(2, 3 + k), *range(2 + r, 3 + r + k)]
+        return combine_aligned(self._aligned(), pos, [1, *range(3 + k, 2 + r)])
 
     def memory_entries(self) -> int:
         """Total (value, count) entries held by all histograms."""
@@ -385,11 +462,13 @@ def confusion_matrix(
     labels: NDArray[np.number], pred: NDArray[np.integer], mask: NDArray[np.bool_]
 ) -> NDArray[np.int64]:
     """(256, 256) int64 counts conf[gt, pred] over ``mask`` (class ids 0..255)."""
-    gt = np.asarray(labels)[mask].astype(np.int64)
-    pr = np.asarray(pred)[mask].astype(np.int64)
-    if gt.size and (gt.min() < 0 or gt.max() > 255 or pr.min() < 0 or pr.max() > 255):
+    gt = np.asarray(labels)[mask]
+    pr = np.asarray(pred)[mask]
+    not_uint8 = gt.dtype != np.uint8 or pr.dtype != np.uint8
+    if not_uint8 and gt.size and (gt.min() < 0 or gt.max() > 255 or pr.min() < 0 or pr.max() > 255):
         raise ConfigError("completion classes must be in 0..255")
-    return np.bincount(gt * 256 + pr, minlength=256 * 256).reshape(256, 256)
+    key = (gt.astype(np.uint16) << 8) | pr.astype(np.uint16)
+    return np.bincount(key, minlength=256 * 256).astype(np.int64).reshape(256, 256)
 
 
 @dataclass(frozen=True)

@@ -115,11 +115,11 @@ def test_undefined_metrics_are_nan() -> None:
 
 def test_histogram_merges_runs_exactly() -> None:
     rng = np.random.default_rng(5)
-    hist = ScoreHistogram()
+    hist = ScoreHistogram(min_merge_entries=0)
     chunks = [np.round(rng.random(int(rng.integers(1, 400))), 2) for _ in range(50)]
     for chunk in chunks:
         hist.add(chunk)
-    assert hist.n_distinct_stored <= 2 * 101 * 8  # runs stay merged (a few runs of <= 101 values)
+        assert hist.n_distinct_stored <= 2 * 101  # compacted: at most twice the 101 distinct values
     values, counts = hist.result()
     expected_v, expected_c = np.unique(np.concatenate(chunks), return_counts=True)
     np.testing.assert_array_equal(values, expected_v)
@@ -164,13 +164,17 @@ def test_ood_masks_rings_golden() -> None:
     invalid[20, 26, 10] = True  # invalid empty at distance 6 -> ring 2 (ignored)
     m = ood_masks(labels, invalid, (20,), (4, 5, 6))
     assert m.positive.sum() == 1
-    assert [int(r.sum()) for r in m.ring_ignored] == [1, 1, 1]
-    assert [int(r.sum()) for r in m.ring_empty] == [729 - 1 - 1 - 1, 1331 - 729 - 1, 2197 - 1331 - 1]
-    assert m.negative[20, 20, 11] and not any(r[20, 20, 11] for r in m.ring_empty)
+    assert [r.size for r in m.ring_ignored] == [1, 1, 1]
+    assert [r.size for r in m.ring_empty] == [729 - 1 - 1 - 1, 1331 - 729 - 1, 2197 - 1331 - 1]
+    near = np.ravel_multi_index((20, 20, 11), labels.shape)
+    assert m.negative[20, 20, 11] and not any(near in r for r in m.ring_empty)
+    assert np.ravel_multi_index((16, 20, 10), labels.shape) in m.ring_ignored[0]
+    assert np.ravel_multi_index((20, 26, 10), labels.shape) in m.ring_ignored[2]
     total = labels.size - 1 - 3 - 1  # minus anomaly, three 255 voxels, one invalid
-    assert m.negative.sum() + sum(int(r.sum()) for r in m.ring_empty) == total
-    for a, b in itertools.combinations([m.positive, m.negative, *m.ring_empty, *m.ring_ignored], 2):
-        assert not (a & b).any()
+    assert m.negative.sum() + sum(r.size for r in m.ring_empty) == total
+    sets = [np.flatnonzero(m.positive), np.flatnonzero(m.negative), *m.ring_empty, *m.ring_ignored]
+    for a, b in itertools.combinations(sets, 2):
+        assert np.intersect1d(a, b).size == 0
 
 
 def test_regional_ap_equals_sklearn_on_dilated_labels() -> None:
