@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -116,15 +117,20 @@ def main() -> None:
         gt, pred = write_dataset(root, args.frames)
         print(f"wrote {args.frames} frames in {time.perf_counter() - t0:.1f} s")
 
-        times = []
+        times, cpu = [], []
         for rep in range(args.repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             argv = ["eval", "--gt", str(gt), "--pred", str(pred), "--json", str(root / "m.json")]
             code = cli_main([*argv, "--plot", str(root / "c.png"), "--force"])
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             assert code == 0
-            print(f"run {rep + 1}: eval of {args.frames} frames + --json + --plot: {times[-1]:.2f} s")
+            print(
+                f"run {rep + 1}: eval of {args.frames} frames + --json + --plot: {times[-1]:.2f} s wall, "
+                f"{cpu[-1]:.2f} s CPU (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
+            )
         med = statistics.median(times)
+        print(f"median CPU time {statistics.median(cpu):.2f} s")
         metrics = json.loads((root / "m.json").read_text())["metrics"]
         print(
             f"median {med:.2f} s = {1000 * med / args.frames:.0f} ms/frame "
