@@ -163,3 +163,16 @@ def test_perfect_scores_and_mixed_semantics(run_cli, tmp_path: Path) -> None:  #
     labels[10:12, 10:12, 5] = 20
     write_prediction(pred / "07" / "000005.npz", anomaly_score=labels / 20, semantics=labels.astype(np.uint8))
     _assert_error(run_cli("eval", "--gt", gt, "--pred", pred), "has semantics/logits unlike frame 000000")
+
+
+def test_bad_ground_truth_file(run_cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    gt, pred = _one_frame(tmp_path)
+    np.save(gt / "labels" / "07" / "000005_1_1.npy", np.zeros((128, 128, 16), dtype=np.float32))
+    _assert_error(
+        run_cli("eval", "--gt", gt, "--pred", pred), "000005_1_1.npy: shape (128, 128, 16), expected"
+    )
+    np.save(gt / "labels" / "07" / "000005_1_1.npy", np.full(DIMS, 0.5, dtype=np.float32))
+    _assert_error(run_cli("eval", "--gt", gt, "--pred", pred), "values must be whole class ids")
+    (gt / "labels" / "07" / "000000_1_1.npy").unlink()
+    (gt / "labels" / "07" / "000005_1_1.npy").unlink()
+    _assert_error(run_cli("eval", "--gt", gt, "--pred", pred), "no NNNNNN_1_1.npy ground-truth frames")
