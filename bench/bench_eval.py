@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import tempfile
 import time
@@ -69,6 +70,7 @@ def write_dataset(root: Path, frames: int, seed: int = 0) -> tuple[Path, Path]:
 
 
 def naive_baseline(gt: Path, pred: Path, frames: int, radii: tuple[int, ...]) -> dict[str, float]:
+    # Returns the metrics plus "t_dilate" / "t_sklearn" (seconds) spent in each part.
     """Everything in memory, scikit-learn metrics, full-grid scipy dilation."""
     from scipy.ndimage import binary_dilation
     from sklearn.metrics import average_precision_score, roc_auc_score
@@ -78,6 +80,7 @@ def naive_baseline(gt: Path, pred: Path, frames: int, radii: tuple[int, ...]) ->
     plain_s, plain_y = [], []
     reg_s: list[list[np.ndarray]] = [[] for _ in radii]
     reg_y: list[list[np.ndarray]] = [[] for _ in radii]
+    t_dilate = 0.0
     for i in range(frames):
         frame = 5 * i
         labels = np.load(gt / "labels" / "0001" / f"{frame:06d}_1_1.npy")
@@ -89,15 +92,20 @@ def naive_baseline(gt: Path, pred: Path, frames: int, radii: tuple[int, ...]) ->
         plain_s.append(score[~ignored])
         plain_y.append(anomaly[~ignored])
         for k, r in enumerate(radii):
+            t0 = time.perf_counter()
             grown = binary_dilation(anomaly, structure=np.ones((2 * r + 1,) * 3, dtype=bool))
+            t_dilate += time.perf_counter() - t0
             positive = anomaly | (grown & ((labels == 0) | ignored))
             keep = positive | ~ignored
             reg_s[k].append(score[keep])
             reg_y[k].append(positive[keep])
+    t0 = time.perf_counter()
     s, y = np.concatenate(plain_s), np.concatenate(plain_y)
     out = {"auroc": roc_auc_score(y, s), "auprc": average_precision_score(y, s)}
     for k, r in enumerate(radii):
         out[f"auprc_r{r}"] = average_precision_score(np.concatenate(reg_y[k]), np.concatenate(reg_s[k]))
+    out["t_sklearn"] = time.perf_counter() - t0
+    out["t_dilate"] = t_dilate
     return out
 
 
@@ -163,9 +171,12 @@ def main() -> None:
         ]
         print(
             f"{nb} frames: streaming evaluate {t_ours:.2f} s (incl. completion IoU), naive in-memory "
-            f"sklearn + scipy {t_naive:.2f} s (OoD only): speed-up x{t_naive / t_ours:.1f}; "
-            f"max |difference| {max(diffs):.2e}"
+            f"sklearn + scipy {t_naive:.2f} s (OoD only; scipy cube dilation {naive['t_dilate']:.2f} s, "
+            f"sklearn {naive['t_sklearn']:.2f} s): speed-up x{t_naive / t_ours:.1f}, "
+            f"x{naive['t_sklearn'] / t_ours:.1f} against sklearn alone; max |difference| {max(diffs):.2e}"
         )
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(f"peak RSS of the benchmark process {peak:.0f} MB")
         assert max(diffs) < 1e-9
 
 
