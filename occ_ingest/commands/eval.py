@@ -207,6 +207,8 @@ def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = N
         confusion_matrix,
         fpr_at_tpr,
         ood_masks,
+        pr_curve_points,
+        roc_curve_points,
     )
     from occ_ingest.ood_score import anomaly_score_from_logits
 
@@ -279,10 +281,12 @@ def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = N
         },
         "definitions": {"regional": REGIONAL_DEFINITION, "completion": COMPLETION_DEFINITION},
     }
-    curves: dict[str, Any] = {"plain": plain, "regional": []}
+    # Keep only thinned curve points: the full counts are large (one entry per distinct score).
+    curves: dict[str, Any] = {"roc": roc_curve_points(plain), "pr": pr_curve_points(plain), "regional": []}
+    del plain
     for k, (r_m, r_v) in enumerate(zip(config.radii_m, config.radii_voxels, strict=True)):
         counts = acc.regional_counts(k)
-        curves["regional"].append((r_m, counts))
+        curves["regional"].append((r_m, pr_curve_points(counts)))
         result["regional"].append(
             {
                 "radius_m": r_m,
@@ -371,13 +375,12 @@ def write_plot(config: EvalConfig, result: dict[str, Any]) -> None:
 
     from occ_ingest import atomic
     from occ_ingest.manifest import config_digest
-    from occ_ingest.metrics import pr_curve_points, roc_curve_points
 
     assert config.plot_path is not None
     curves = result["_curves"]
     fig = Figure(figsize=(11, 4.8), dpi=100)
     ax_roc, ax_pr = fig.subplots(1, 2)
-    fpr, tpr = roc_curve_points(curves["plain"])
+    fpr, tpr = curves["roc"]
     ood = result["ood"]
     ax_roc.plot(fpr, tpr, label=f"AuROC {_fmt(ood['auroc'])}")
     ax_roc.plot([0, 1], [0, 1], color="0.7", linestyle=":", linewidth=1)
@@ -385,10 +388,9 @@ def write_plot(config: EvalConfig, result: dict[str, Any]) -> None:
     ax_roc.set(
         xlabel="false positive rate", ylabel="true positive rate", title="ROC", xlim=(0, 1), ylim=(0, 1.01)
     )
-    recall, precision = pr_curve_points(curves["plain"])
+    recall, precision = curves["pr"]
     ax_pr.plot(recall, precision, label=f"AuPRC {_fmt(ood['auprc'])}")
-    for (r_m, counts), reg in zip(curves["regional"], result["regional"], strict=True):
-        rr, pp = pr_curve_points(counts)
+    for (r_m, (rr, pp)), reg in zip(curves["regional"], result["regional"], strict=True):
         ax_pr.plot(rr, pp, linewidth=1, label=f"AuPRC_r r={r_m:g} m {_fmt(reg['auprc_r'])}")
     ax_pr.set(xlabel="recall", ylabel="precision", title="precision-recall", xlim=(0, 1), ylim=(0, 1.01))
     for ax in (ax_roc, ax_pr):
@@ -423,7 +425,7 @@ def _parse_ints(text: str | None, option: str) -> tuple[int, ...] | None:
         raise ConfigError(f"{option} must be comma-separated class ids, got '{text}'") from err
 
 
-def eval_command(  # noqa: PLR0917 (typer options)
+def eval_command(
     gt: Annotated[
         Path,
         typer.Option("--gt", help="VAA-STU dataset root (labels/<seq>/*_1_1.npy, <seq>/voxels/*.invalid)."),
