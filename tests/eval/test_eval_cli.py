@@ -121,6 +121,11 @@ def test_bad_predictions_and_gt(run_cli, tmp_path: Path) -> None:  # type: ignor
         run_cli("eval", "--gt", gt, "--pred", pred, "--seq", "09"),
         "labels/09: ground-truth labels folder not found",
     )
+    # a GT sequence without predictions
+    write_gt_frame(gt, "11", 0, np.zeros(DIMS, dtype=np.float32))
+    _assert_error(
+        run_cli("eval", "--gt", gt, "--pred", pred, "--seq", "07,11"), "missing predictions for sequence 11"
+    )
     # missing GT .invalid and missing GT root
     (gt / "07" / "voxels" / "000005.invalid").unlink()
     _assert_error(
@@ -176,3 +181,8 @@ def test_bad_ground_truth_file(run_cli, tmp_path: Path) -> None:  # type: ignore
     (gt / "labels" / "07" / "000000_1_1.npy").unlink()
     (gt / "labels" / "07" / "000005_1_1.npy").unlink()
     _assert_error(run_cli("eval", "--gt", gt, "--pred", pred), "no NNNNNN_1_1.npy ground-truth frames")
+
+
+def test_eval_help(run_cli) -> None:  # type: ignore[no-untyped-def]
+    code, out, _ = run_cli("eval", "--help")
+    assert code == 0 and "--from-logits" in out and "--radius" in out
