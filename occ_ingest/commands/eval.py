@@ -472,12 +472,14 @@ def eval_command(
         bool, typer.Option("--force", help="Overwrite --json/--plot files written with another config.")
     ] = False,
 ) -> int:
-    """Score OoD (AuROC, AuPRC, FPR95, regional AuPRC_r) and scene completion (IoU, mIoU) predictions.
+    """Score OoD and scene-completion predictions on a VAA-STU dataset.
 
-    Every GT frame needs exactly one prediction PRED/<seq>/NNNNNN.npz (keys anomaly_score float
-    (256,256,32), optional semantics uint8 (256,256,32) and logits (K,256,256,32)) or NNNNNN.npy
-    (anomaly_score only). GT 255 and .invalid voxels are ignored. Completion metrics are reported
-    when predictions carry semantics or logits. Metrics are exact (histogram over distinct scores).
+    Metrics: AuROC, AuPRC, FPR95, regional AuPRC_r; occupancy IoU, mIoU.
+    One prediction per GT frame: PRED/<seq>/NNNNNN.npz with anomaly_score
+    float (256,256,32), optional semantics uint8 (256,256,32) and logits
+    (K,256,256,32); or NNNNNN.npy with anomaly_score only.
+    GT 255 and .invalid voxels are ignored. Completion metrics need
+    semantics or logits. Exact: histogram over distinct scores.
     """
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
