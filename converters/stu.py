@@ -229,7 +229,8 @@ def output_frames(n_scans: int, stride: int, frames: tuple[int, int] | None) -> 
 @dataclass
 class _Scan:
     points: NDArray[np.float32]  # (M, 3) gated, LiDAR frame
-    labels: NDArray[np.uint16]  # (M,) raw semantic ids
+    label_values: NDArray[np.int64]  # (L,) distinct raw semantic ids of the gated points, sorted
+    label_index: NDArray[np.int64]  # (M,) index of each point's raw id in label_values
     n_raw: int
     labelled: bool  # any raw point with a label > 0 (the reference's frame test)
 
@@ -273,9 +274,11 @@ class _ScanCache:
         keep = finite.copy()
         keep[finite] = self.scan_filter.keep(raw[finite])
         self._nonfinite[index] = int((~finite).sum())
+        values, index = np.unique(labels[keep], return_inverse=True)
         return _Scan(
             points=np.ascontiguousarray(raw[keep, :3]),
-            labels=labels[keep],
+            label_values=values.astype(np.int64),
+            label_index=index.astype(np.int64).reshape(-1),
             n_raw=len(raw),
             labelled=bool(np.any(labels > 0)),
         )
@@ -372,13 +375,14 @@ def voxelize_frame(
     grid = config.grid
     T_frame_world = np.linalg.inv(poses[frame])
     current = cache.get(frame)
-    label_values = np.unique(np.concatenate([np.unique(cache.get(s).labels) for s in window]))
-    current_vote = VoxelVote(grid, np.unique(current.labels))
-    current_vote.add(current.points, current.labels, np.eye(4))
-    aggregated = VoxelVote(grid, label_values)
+    current_vote = VoxelVote(grid, current.label_values)
+    current_vote.add(current.points, current.label_index, np.eye(4))
+    aggregated = VoxelVote(grid, np.unique(np.concatenate([cache.get(s).label_values for s in window])))
     for scan_index in window:
         scan = cache.get(scan_index)
-        aggregated.add(scan.points, scan.labels, T_frame_world @ poses[scan_index])
+        # Map the scan's own label indices onto the window's label values.
+        to_window = aggregated.label_index(scan.label_values)
+        aggregated.add(scan.points, to_window[scan.label_index], T_frame_world @ poses[scan_index])
     if config.bin_occupancy == "label":
         bin_grid = current_vote.majority_labels() != 0
     else:

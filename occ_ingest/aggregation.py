@@ -93,28 +93,38 @@ class VoxelVote:
         self._min = np.asarray(grid.min_corner, dtype=np.float64)
 
     def add(
-        self, points: NDArray[np.floating], labels: NDArray[np.integer], T_grid_scan: NDArray[np.floating]
+        self,
+        points: NDArray[np.floating],
+        label_index: NDArray[np.integer],
+        T_grid_scan: NDArray[np.floating],
     ) -> None:
         """Vote the points of one scan.
 
         Args:
             points: (N, >=3) gated points in the scan's LiDAR frame, metres.
-            labels: (N,) raw semantic ids (must be among ``label_values``).
+            label_index: (N,) index of each point's raw id in ``label_values``
+                (see :meth:`label_index`).
             T_grid_scan: (4, 4) transform from the scan frame into the grid frame.
         """
-        label_index = np.searchsorted(self.label_values, np.asarray(labels, dtype=np.int64))
-        if label_index.size and (
-            label_index.max() >= self.label_values.size or np.any(self.label_values[label_index] != labels)
-        ):
-            raise ConfigError("a label is missing from the vote's label values")
+        index = np.asarray(label_index, dtype=np.int64)
+        if index.size and (index.min() < 0 or index.max() >= self.label_values.size):
+            raise ConfigError("label index out of range of the vote's label values")
         _accumulate(
             self.counts,
             np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32),
-            label_index,
+            index,
             np.ascontiguousarray(T_grid_scan, dtype=np.float64),
             self._min,
             float(self.grid.voxel_size),
         )
+
+    def label_index(self, labels: NDArray[np.integer]) -> NDArray[np.int64]:
+        """Index of each raw id in ``label_values``; raise ConfigError for an id not among them."""
+        raw = np.asarray(labels, dtype=np.int64)
+        index = np.searchsorted(self.label_values, raw)
+        if index.size and (index.max() >= self.label_values.size or np.any(self.label_values[index] != raw)):
+            raise ConfigError("a label is missing from the vote's label values")
+        return index
 
     def occupied(self) -> NDArray[np.bool_]:
         """(X, Y, Z) voxels holding at least one point."""

@@ -171,6 +171,18 @@ def _pass(
     return seen
 
 
+@nb.njit(cache=True)
+def _still_hidden(coords: NDArray[np.int16], seen: NDArray[np.bool_]) -> NDArray[np.int16]:
+    """The rows of ``coords`` ((M, 3) indices) whose voxel did not see the origin, in order."""
+    out = np.empty_like(coords)
+    n = 0
+    for i in range(coords.shape[0]):
+        if not seen[coords[i, 0], coords[i, 1], coords[i, 2]]:
+            out[n] = coords[i]
+            n += 1
+    return out[:n]
+
+
 def occluded_and_invalid(
     occupied: NDArray[np.bool_],
     origins: NDArray[np.floating],
@@ -203,13 +215,17 @@ def occluded_and_invalid(
     inherit = mode == "reference"
     order = _shell_order(*grid.dims)
     occluded = ~_pass(occ, order, origins_vox[0].astype(np.float32), inherit, exit_at_zero, True)
-    hidden = occluded & ~occ
-    remaining = order[hidden[order[:, 0], order[:, 1], order[:, 2]]]
+    remaining = _still_hidden(order, ~occluded | occ)
+    previous = origins_vox[0]
     for origin in origins_vox[1:]:
         if remaining.shape[0] == 0:
             break
+        # A repeated origin (a standing vehicle) cannot see more than it saw.
+        if np.array_equal(origin, previous):
+            continue
+        previous = origin
         seen = _pass(occ, remaining, origin.astype(np.float32), inherit, exit_at_zero, False)
-        remaining = remaining[~seen[remaining[:, 0], remaining[:, 1], remaining[:, 2]]]
+        remaining = _still_hidden(remaining, seen)
     invalid = np.zeros(grid.dims, dtype=bool)
     invalid[remaining[:, 0], remaining[:, 1], remaining[:, 2]] = True
     return occluded, invalid
