@@ -274,11 +274,11 @@ class _ScanCache:
         keep = finite.copy()
         keep[finite] = self.scan_filter.keep(raw[finite])
         self._nonfinite[index] = int((~finite).sum())
-        values, index = np.unique(labels[keep], return_inverse=True)
+        values, inverse = np.unique(labels[keep], return_inverse=True)
         return _Scan(
             points=np.ascontiguousarray(raw[keep, :3]),
             label_values=values.astype(np.int64),
-            label_index=index.astype(np.int64).reshape(-1),
+            label_index=inverse.astype(np.int64).reshape(-1),
             n_raw=len(raw),
             labelled=bool(np.any(labels > 0)),
         )
