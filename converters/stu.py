@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -428,30 +428,37 @@ def _stats_from_files(
     )
 
 
-def _undistorted_images(
-    sequence: StuSequence, frames: list[int], out_seq: Path, config: StuConfig, force: bool
-) -> Iterator[int]:
-    """Write undistorted front-camera images of the output frames; yields each frame written."""
-    if sequence.camera_config is None or not any(sequence.images[f] for f in frames):
-        return
-    import cv2
+class _FrontImages:
+    """Undistorted front-camera images of the output frames (``image/port_a_cam_0/NNNNNN.png``)."""
 
-    from calib.stu import load_stu_camera
+    def __init__(self, sequence: StuSequence, out_seq: Path, camera: str) -> None:
+        self.sequence = sequence
+        self.folder = out_seq / "image" / IMAGE_FOLDER
+        self._camera = None
+        if sequence.camera_config is not None and any(sequence.images):
+            from calib.stu import load_stu_camera
 
-    camera = load_stu_camera(sequence.camera_config, config.camera)
-    for frame in frames:
-        source = sequence.images[frame]
-        target = out_seq / "image" / IMAGE_FOLDER / f"{frame:06d}.png"
-        if source is None or (target.exists() and not force):
-            continue
+            self._camera = load_stu_camera(sequence.camera_config, camera)
+
+    def write(self, frame: int, force: bool) -> bytes | None:
+        """Write frame ``frame``'s undistorted PNG (unless it exists); return its bytes, or None."""
+        source = self.sequence.images[frame]
+        if self._camera is None or source is None:
+            return None
+        import cv2
+
+        target = self.folder / f"{frame:06d}.png"
+        if target.exists() and not force:
+            return target.read_bytes()
         image = cv2.imread(str(source), cv2.IMREAD_UNCHANGED)
         if image is None:
             raise FormatError(f"{source}: not a readable PNG image")
-        ok, encoded = cv2.imencode(".png", camera.undistort(image))
+        ok, encoded = cv2.imencode(".png", self._camera.undistort(image), [cv2.IMWRITE_PNG_COMPRESSION, 1])
         if not ok:  # pragma: no cover - OpenCV failure
             raise FormatError(f"{target}: PNG encoding failed")
-        atomic.write_bytes(target, encoded.tobytes())
-        yield frame
+        data = encoded.tobytes()
+        atomic.write_bytes(target, data)
+        return data
 
 
 def _check_existing(out_seq: Path, digest: str, force: bool) -> bool:
@@ -537,6 +544,7 @@ def convert_sequence(
         poses, None if times is None else times[: len(poses)], config.odometry.max_speed
     )
 
+    images = _FrontImages(sequence, out_seq, config.camera)
     stats: list[FrameStats] = []
     skipped_unlabelled: list[int] = []
     written = reused = 0
@@ -546,6 +554,7 @@ def convert_sequence(
         if resume and all(p.exists() for p in paths.values()):
             current = cache.get(frame)
             stats.append(_stats_from_files(frame, paths, current.n_raw, len(window), config.grid))
+            images.write(frame, False)  # an interrupted run may have stopped before the image
             reused += 1
         else:
             cache.evict_before(frame)
@@ -567,11 +576,13 @@ def convert_sequence(
                     invalid=int(np.count_nonzero(invalid)),
                 )
             )
+            image = images.write(frame, force)
             if recorder is not None:
-                recorder.log_voxel_frame(frame, labels, invalid, occluded, poses[frame])
+                time_s = None if times is None else float(times[frame] - times[0])
+                recorder.log_voxel_frame(
+                    frame, labels, invalid, occluded, poses[frame], image=image, calib=calib, time_s=time_s
+                )
         report("voxelize", done + 1, len(frames))
-    for i, _frame in enumerate(_undistorted_images(sequence, frames, out_seq, config, force)):
-        report("images", i + 1, len(frames))
 
     nonfinite = cache.nonfinite_points(n_needed)
     if written or not resume or not (out_seq / "manifest.json").exists():

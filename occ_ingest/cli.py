@@ -10,7 +10,6 @@ import importlib
 import sys
 from typing import Annotated
 
-import click
 import typer
 from rich.console import Console
 
@@ -53,25 +52,29 @@ for _name in COMMAND_MODULES:
     importlib.import_module(f"occ_ingest.commands.{_name}").register(app)
 
 
+def _is_usage_error(err: Exception) -> bool:
+    """Click's (or Typer's vendored click's) usage and parameter errors: they know how to show themselves."""
+    return callable(getattr(err, "show", None)) and isinstance(getattr(err, "exit_code", None), int)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns (and exits with) the process exit code."""
     try:
-        result = app(args=argv, standalone_mode=False)
+        result = app(args=argv, prog_name="occ-ingest", standalone_mode=False)
     except OccIngestError as err:
         if _state["debug"]:
             raise
         message = " ".join(str(err).split())
         print(f"error: {message}", file=sys.stderr)
         code = 1
-    except click.exceptions.Abort:
+    except (typer.Abort, KeyboardInterrupt):
         print("error: interrupted", file=sys.stderr)
         code = 130
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        code = 130
-    except click.ClickException as err:
-        err.show()
-        code = err.exit_code
+    except Exception as err:
+        if not _is_usage_error(err):
+            raise
+        err.show()  # type: ignore[attr-defined]
+        code = err.exit_code  # type: ignore[attr-defined]
     else:
         code = result if isinstance(result, int) else 0
     if argv is None:

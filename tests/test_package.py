@@ -41,3 +41,11 @@ def test_debug_shows_traceback(tmp_path: Path) -> None:
         check=False,
     )
     assert result.returncode != 0 and "Traceback" in result.stderr
+
+
+def test_usage_error_exits_2_without_traceback(tmp_path: Path) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "occ_ingest", "check", "--bogus"], capture_output=True, text=True, check=False
+    )
+    assert result.returncode == 2
+    assert "No such option" in result.stderr and "Traceback" not in result.stderr

@@ -110,6 +110,12 @@ def stu(
             rich_help_panel=PANEL_AGG,
         ),
     ] = "label",
+    rerun: Annotated[
+        Path | None,
+        typer.Option(
+            help="Also log the frames to this Rerun .rrd while converting.", rich_help_panel=PANEL_IO
+        ),
+    ] = None,
     force: Annotated[
         bool, typer.Option("--force", help="Redo existing frames / overwrite other-config output.")
     ] = False,
@@ -149,13 +155,25 @@ def stu(
         bin_occupancy=bin_occupancy,  # type: ignore[arg-type]
     )
     if root is None:
-        from occ_ingest.simulation import default_cache_dir, ensure_sample
+        from occ_ingest.simulation import default_cache_dir, ensure_sample, sample_is_ready
 
-        console.print(
-            f"no --root and no $STU_ROOT: using the built-in simulated sample sequence {seq} "
-            f"(cached in {default_cache_dir()})"
-        )
-        root = ensure_sample(seq)
+        if sample_is_ready(seq):
+            console.print(
+                f"no --root and no $STU_ROOT: built-in sample sequence {seq} in {default_cache_dir()}"
+            )
+            root = ensure_sample(seq)
+        else:
+            console.print(
+                f"no --root and no $STU_ROOT: simulating the built-in sample sequence {seq} "
+                f"(first use) into {default_cache_dir()}"
+            )
+            with Progress(
+                TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), console=console
+            ) as bar:
+                task = bar.add_task(f"simulate seq {seq}", total=None)
+                root = ensure_sample(
+                    seq, progress=lambda done, total: bar.update(task, completed=done, total=total)
+                )
     sequence = open_sequence(root, seq, camera_config)
     started = time.perf_counter()
     with Progress(
@@ -173,7 +191,16 @@ def stu(
                 tasks[stage] = bar.add_task(f"seq {seq} {stage}", total=total)
             bar.update(tasks[stage], completed=done)
 
-        result = convert_sequence(sequence, out, config, force=force, progress=progress)
+        if rerun is None:
+            result = convert_sequence(sequence, out, config, force=force, progress=progress)
+        else:
+            from occ_ingest.labelmap import load_label_map
+            from occ_ingest.viewer import RerunRecorder
+
+            with RerunRecorder(rerun, load_label_map(label_map), force=force) as recorder:
+                result = convert_sequence(
+                    sequence, out, config, force=force, progress=progress, recorder=recorder
+                )
     elapsed = time.perf_counter() - started
     table = Table(title=f"occ-ingest stu: sequence {seq} -> {result.out_dir}")
     table.add_column("item")

@@ -61,3 +61,19 @@ def test_real_ouster_scans() -> None:
         scan = read_scan(path)
         assert scan.dtype == np.float32 and scan.ndim == 2 and scan.shape[1] == 4
         assert len(scan) > 50_000 and np.all(np.isfinite(scan))
+
+
+def test_atomic_writes_leave_no_temporary_files_and_normal_permissions(tmp_path: Path) -> None:
+    import os
+
+    from occ_ingest import atomic
+
+    atomic.write_text(tmp_path / "a.txt", "x")
+    assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o666 & ~mask
+    with pytest.raises(RuntimeError), atomic.atomic_open(tmp_path / "b.bin") as handle:
+        handle.write(b"partial")
+        raise RuntimeError("crash while writing")
+    assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]
