@@ -9,10 +9,12 @@ Input (SemanticKITTI layout): ``ROOT/<seq>/velodyne/NNNNNN.bin``, optional ``lab
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import re
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -121,7 +123,7 @@ class FrameStats:
 
 @dataclass
 class StuResult:
-    """What a conversion did."""
+    """What a conversion did (``seconds``: wall time per stage)."""
 
     out_dir: Path
     frames: list[FrameStats]
@@ -131,6 +133,22 @@ class StuResult:
     pose_jumps: list[PoseJump]
     nonfinite_points: int
     notes: list[str]
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+class StageTimer:
+    """Accumulated wall time per named stage (``with timer("visibility"): ...``)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, stage: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - start
 
 
 def find_sequences(root: Path) -> dict[str, Path]:
@@ -238,15 +256,19 @@ class _Scan:
 class _ScanCache:
     """Sliding window of gated scans: each scan is read and filtered once."""
 
-    def __init__(self, sequence: StuSequence, scan_filter: ScanFilter) -> None:
+    def __init__(
+        self, sequence: StuSequence, scan_filter: ScanFilter, timer: StageTimer | None = None
+    ) -> None:
         self.sequence = sequence
         self.scan_filter = scan_filter
+        self.timer = timer or StageTimer()
         self._cache: dict[int, _Scan] = {}
         self._nonfinite: dict[int, int] = {}
 
     def get(self, index: int) -> _Scan:
         if index not in self._cache:
-            self._cache[index] = self._load(index)
+            with self.timer("read"):
+                self._cache[index] = self._load(index)
         return self._cache[index]
 
     def evict_before(self, index: int) -> None:
@@ -358,6 +380,7 @@ def voxelize_frame(
     cache: _ScanCache,
     poses: NDArray[np.float64],
     config: StuConfig,
+    timer: StageTimer | None = None,
 ) -> tuple[NDArray[np.bool_], NDArray[np.uint16], NDArray[np.bool_], NDArray[np.bool_]]:
     """Voxel grids of one output frame.
 
@@ -373,25 +396,32 @@ def voxelize_frame(
         ``.invalid`` bool grids.
     """
     grid = config.grid
+    timer = timer or StageTimer()
     T_frame_world = np.linalg.inv(poses[frame])
-    current = cache.get(frame)
-    current_vote = VoxelVote(grid, current.label_values)
-    current_vote.add(current.points, current.label_index, np.eye(4))
-    aggregated = VoxelVote(grid, np.unique(np.concatenate([cache.get(s).label_values for s in window])))
     for scan_index in window:
-        scan = cache.get(scan_index)
-        # Map the scan's own label indices onto the window's label values.
-        to_window = aggregated.label_index(scan.label_values)
-        aggregated.add(scan.points, to_window[scan.label_index], T_frame_world @ poses[scan_index])
-    if config.bin_occupancy == "label":
-        bin_grid = current_vote.majority_labels() != 0
-    else:
-        bin_grid = current_vote.occupied()
-    occupied = aggregated.occupied()
-    future = window[1:] or [frame]
-    origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in [frame, *future]])
-    occluded, invalid = occluded_and_invalid(occupied, origins, grid, mode=config.visibility)
-    return bin_grid, aggregated.majority_labels(), occluded, invalid
+        cache.get(scan_index)
+    current = cache.get(frame)
+    with timer("aggregate"):
+        current_vote = VoxelVote(grid, current.label_values)
+        current_vote.add(current.points, current.label_index, np.eye(4))
+        aggregated = VoxelVote(grid, np.unique(np.concatenate([cache.get(s).label_values for s in window])))
+        for scan_index in window:
+            scan = cache.get(scan_index)
+            # Map the scan's own label indices onto the window's label values.
+            to_window = aggregated.label_index(scan.label_values)
+            aggregated.add(scan.points, to_window[scan.label_index], T_frame_world @ poses[scan_index])
+        if config.bin_occupancy == "label":
+            bin_grid = current_vote.majority_labels() != 0
+        else:
+            bin_grid = current_vote.occupied()
+        occupied = aggregated.occupied()
+        future = window[1:] or [frame]
+        origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in [frame, *future]])
+    with timer("visibility"):
+        occluded, invalid = occluded_and_invalid(occupied, origins, grid, mode=config.visibility)
+    with timer("aggregate"):
+        labels = aggregated.majority_labels()
+    return bin_grid, labels, occluded, invalid
 
 
 def _write_frame(
@@ -527,16 +557,18 @@ def convert_sequence(
     resume = _check_existing(out_seq, digest, force) and not force
     notes: list[str] = []
     calib = _resolve_calib(sequence, config, notes)
-    cache = _ScanCache(sequence, config.scan_filter)
+    timer = StageTimer()
+    cache = _ScanCache(sequence, config.scan_filter, timer)
     n_needed = min(n_scans, frames[-1] + config.future + 1)
 
     def report(stage: str, done: int, total: int) -> None:
         if progress is not None:
             progress(stage, done, total)
 
-    poses, pose_source = load_or_estimate_poses(
-        sequence, config, n_needed, lambda i: report("odometry", i + 1, n_needed)
-    )
+    with timer("odometry"):
+        poses, pose_source = load_or_estimate_poses(
+            sequence, config, n_needed, lambda i: report("odometry", i + 1, n_needed)
+        )
     times = read_times(sequence.times_file) if sequence.times_file is not None else None
     if times is not None and len(times) != n_scans:
         raise FormatError(f"{sequence.times_file}: {len(times)} times, expected {n_scans} (one per scan)")
@@ -562,8 +594,9 @@ def convert_sequence(
                 skipped_unlabelled.append(frame)
                 report("voxelize", done + 1, len(frames))
                 continue
-            grids = voxelize_frame(frame, window, cache, poses, config)
-            _write_frame(paths, grids, label_map, config.grid)
+            grids = voxelize_frame(frame, window, cache, poses, config, timer)
+            with timer("write"):
+                _write_frame(paths, grids, label_map, config.grid)
             written += 1
             _, labels, occluded, invalid = grids
             stats.append(
@@ -576,7 +609,8 @@ def convert_sequence(
                     invalid=int(np.count_nonzero(invalid)),
                 )
             )
-            image = images.write(frame, force)
+            with timer("images"):
+                image = images.write(frame, force)
             if recorder is not None:
                 time_s = None if times is None else float(times[frame] - times[0])
                 recorder.log_voxel_frame(
@@ -603,6 +637,7 @@ def convert_sequence(
             nonfinite_points_dropped=nonfinite,
             frames_skipped_unlabelled=skipped_unlabelled,
             frames=[dataclasses.asdict(s) for s in stats],
+            seconds_per_stage={k: round(v, 3) for k, v in timer.seconds.items()},
         )
         manifest["config_digest"] = digest
         atomic.write_text(out_seq / "manifest.json", _dumps(manifest))
@@ -615,6 +650,7 @@ def convert_sequence(
         pose_jumps=jumps,
         nonfinite_points=nonfinite,
         notes=notes,
+        seconds=dict(timer.seconds),
     )
 
 
