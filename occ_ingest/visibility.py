@@ -52,11 +52,33 @@ def _shell_order(nx: int, ny: int, nz: int) -> NDArray[np.int16]:
     return order
 
 
+@nb.njit(cache=True, inline="always")
+def _brick(x: int, y: int, z: int, nby: int, nbz: int) -> int:
+    """Offset of voxel (x, y, z) in the brick layout: 4 x 4 x 4 bricks of 64 bytes (one cache line)."""
+    return ((((x >> 2) * nby + (y >> 2)) * nbz + (z >> 2)) << 6) | ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)
+
+
+def _to_bricks(grid: NDArray[np.generic]) -> NDArray[np.generic]:
+    """(X, Y, Z) array -> flat brick layout, padded to multiples of 4 (walks touch neighbours along
+    every axis; in C order an x step is a new cache line and page, in bricks it mostly is not)."""
+    padded = np.pad(grid, [(0, -n % 4) for n in grid.shape])
+    bx, by, bz = (n // 4 for n in padded.shape)
+    return np.ascontiguousarray(padded.reshape(bx, 4, by, 4, bz, 4).transpose(0, 2, 4, 1, 3, 5)).reshape(-1)
+
+
+def _from_bricks(flat: NDArray[np.generic], dims: tuple[int, int, int]) -> NDArray[np.generic]:
+    """Inverse of :func:`_to_bricks`."""
+    bx, by, bz = ((n + 3) // 4 for n in dims)
+    grid = flat.reshape(bx, by, bz, 4, 4, 4).transpose(0, 3, 1, 4, 2, 5).reshape(4 * bx, 4 * by, 4 * bz)
+    return np.ascontiguousarray(grid[: dims[0], : dims[1], : dims[2]])
+
+
 @nb.njit(cache=True)
 def _walk(
-    occ: NDArray[np.bool_],
+    occ: NDArray[np.uint8],
     state: NDArray[np.int8],
     path: NDArray[np.int64],
+    dims: tuple[int, int, int],
     x: int,
     y: int,
     z: int,
@@ -64,29 +86,26 @@ def _walk(
     row: int,
     exit_at_zero: bool,
 ) -> int:
-    """Walk from voxel (x, y, z) to ``origin``; cache the result on the voxels passed; return it."""
-    nx, ny, nz = occ.shape
-    flat_stride_x, flat_stride_y = ny * nz, nz
-    if occ[x, y, z]:
+    """Walk from voxel (x, y, z) to ``origin`` (voxel units); cache the result on the voxels
+    passed (except those in y row ``row``); return it. ``occ`` and ``state`` are in brick layout."""
+    nx, ny, nz = dims
+    nby, nbz = (ny + 3) // 4, (nz + 3) // 4
+    here = _brick(x, y, z, nby, nbz)
+    if occ[here]:
         return _HIDDEN
-    cx, cy, cz = np.float32(x + 0.5), np.float32(y + 0.5), np.float32(z + 0.5)
-    dx, dy, dz = origin[0] - cx, origin[1] - cy, origin[2] - cz
+    dx = origin[0] - np.float32(x + 0.5)
+    dy = origin[1] - np.float32(y + 0.5)
+    dz = origin[2] - np.float32(z + 0.5)
     ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])
     inf = np.float32(np.inf)
-    half = np.float32(0.5)
     one = np.float32(1.0)
-    if dx < 0:
-        sx, outx = -1, 0 if exit_at_zero else -1
-    else:
-        sx, outx = 1, nx
-    if dy < 0:
-        sy, outy = -1, 0 if exit_at_zero else -1
-    else:
-        sy, outy = 1, ny
-    if dz < 0:
-        sz, outz = -1, 0 if exit_at_zero else -1
-    else:
-        sz, outz = 1, nz
+    half = np.float32(0.5)
+    # Stepping towards negative indices the reference stops on reaching index 0 (exit_at_zero); a
+    # walk starting in slab 0 leaves at -1.
+    low = 0 if exit_at_zero else -1
+    sx, outx = (-1, low) if dx < 0 else (1, nx)
+    sy, outy = (-1, low) if dy < 0 else (1, ny)
+    sz, outz = (-1, low) if dz < 0 else (1, nz)
     tdx = one / abs(dx) if dx != 0 else inf
     tdy = one / abs(dy) if dy != 0 else inf
     tdz = one / abs(dz) if dz != 0 else inf
@@ -95,39 +114,39 @@ def _walk(
     result = _FREE
     while True:
         if y != row:
-            path[n] = x * flat_stride_x + y * flat_stride_y + z
+            path[n] = here
             n += 1
+        # Ties step z before y before x, as the reference's comparison table does.
         if tx < ty and tx < tz:
             x += sx
             tx += tdx
-            if x == outx:
+            if x == outx or x < 0:
                 break
         elif ty < tz:
             y += sy
             ty += tdy
-            if y == outy:
+            if y == outy or y < 0:
                 break
         else:
             z += sz
             tz += tdz
-            if z == outz:
+            if z == outz or z < 0:
                 break
-        if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
-            break
         if x == ex and y == ey and z == ez:
             break
-        if occ[x, y, z]:
+        here = _brick(x, y, z, nby, nbz)
+        if occ[here]:
             result = _HIDDEN
             break
-    flat_state = state.reshape(-1)
     for i in range(n):
-        flat_state[path[i]] = result
+        state[path[i]] = result
     return result
 
 
 @nb.njit(parallel=True, cache=True)
 def _pass(
-    occ: NDArray[np.bool_],
+    occ: NDArray[np.uint8],
+    dims: tuple[int, int, int],
     coords: NDArray[np.int16],
     origin: NDArray[np.float32],
     inherit: bool,
@@ -136,48 +155,42 @@ def _pass(
 ) -> NDArray[np.bool_]:
     """Which voxels of ``coords`` ((M, 3) indices in visiting order) see ``origin`` (voxel units)?
 
-    Returns an (X, Y, Z) grid. The reference's order visits some voxels twice: with
+    Returns a flat brick-layout grid. The reference's order visits some voxels twice: with
     ``last_visit_wins`` the later visit decides (as for ``.occluded``), else either visit seeing the
     origin is enough (as for ``.invalid``).
     """
-    nx, ny, nz = occ.shape
-    state = np.zeros(occ.shape, dtype=np.int8)
-    seen = np.zeros(occ.shape, dtype=np.bool_)
+    nx, ny, nz = dims
+    nby, nbz = (ny + 3) // 4, (nz + 3) // 4
+    state = np.zeros(occ.size, dtype=np.int8)
+    seen = np.zeros(occ.size, dtype=np.bool_)
     row = int(np.floor(origin[1]))
-    for part in nb.prange(2):
-        path = np.empty(nx + ny + nz + 4, dtype=np.int64)
-        for i in range(coords.shape[0]):
-            y = coords[i, 1]
-            if (part == 0 and y >= row) or (part == 1 and y <= row):
-                continue
-            x, z = coords[i, 0], coords[i, 2]
-            cached = state[x, y, z] if inherit else _UNKNOWN
-            if cached == _UNKNOWN:
-                cached = _walk(occ, state, path, x, y, z, origin, row, exit_at_zero)
-            if last_visit_wins or cached == _FREE:
-                seen[x, y, z] = cached == _FREE
-    # The origin's row last: its walks stay in the row, which the halves left uncached.
-    path = np.empty(nx + ny + nz + 4, dtype=np.int64)
-    for i in range(coords.shape[0]):
-        y = coords[i, 1]
-        if y != row:
-            continue
-        x, z = coords[i, 0], coords[i, 2]
-        cached = state[x, y, z] if inherit else _UNKNOWN
-        if cached == _UNKNOWN:
-            cached = _walk(occ, state, path, x, y, z, origin, -1, exit_at_zero)
-        if last_visit_wins or cached == _FREE:
-            seen[x, y, z] = cached == _FREE
+    # parts 0 and 1 (the halves y < row and y > row) in parallel, then part 2 (the row itself).
+    for part in range(2):
+        for half_part in nb.prange(2 if part == 0 else 1):
+            which = half_part if part == 0 else 2
+            walk_row = row if which != 2 else -1
+            path = np.empty(nx + ny + nz + 4, dtype=np.int64)
+            for i in range(coords.shape[0]):
+                x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
+                if (which == 0 and y >= row) or (which == 1 and y <= row) or (which == 2 and y != row):
+                    continue
+                here = _brick(x, y, z, nby, nbz)
+                cached = state[here] if inherit else _UNKNOWN
+                if cached == _UNKNOWN:
+                    cached = _walk(occ, state, path, dims, x, y, z, origin, walk_row, exit_at_zero)
+                if last_visit_wins or cached == _FREE:
+                    seen[here] = cached == _FREE
     return seen
 
 
 @nb.njit(cache=True)
-def _still_hidden(coords: NDArray[np.int16], seen: NDArray[np.bool_]) -> NDArray[np.int16]:
+def _still_hidden(coords: NDArray[np.int16], seen: NDArray[np.bool_], ny: int, nz: int) -> NDArray[np.int16]:
     """The rows of ``coords`` ((M, 3) indices) whose voxel did not see the origin, in order."""
+    nby, nbz = (ny + 3) // 4, (nz + 3) // 4
     out = np.empty_like(coords)
     n = 0
     for i in range(coords.shape[0]):
-        if not seen[coords[i, 0], coords[i, 1], coords[i, 2]]:
+        if not seen[_brick(coords[i, 0], coords[i, 1], coords[i, 2], nby, nbz)]:
             out[n] = coords[i]
             n += 1
     return out[:n]
@@ -213,9 +226,12 @@ def occluded_and_invalid(
         np.atleast_2d(np.asarray(origins, dtype=np.float64))[:, :3] - np.asarray(grid.min_corner)
     ) / (grid.voxel_size)
     inherit = mode == "reference"
-    order = _shell_order(*grid.dims)
-    occluded = ~_pass(occ, order, origins_vox[0].astype(np.float32), inherit, exit_at_zero, True)
-    remaining = _still_hidden(order, ~occluded | occ)
+    dims = grid.dims
+    occ_bricks = _to_bricks(occ.astype(np.uint8))
+    order = _shell_order(*dims)
+    seen = _pass(occ_bricks, dims, order, origins_vox[0].astype(np.float32), inherit, exit_at_zero, True)
+    occluded = ~_from_bricks(seen, dims)
+    remaining = _still_hidden(order, _to_bricks(~occluded | occ), dims[1], dims[2])
     previous = origins_vox[0]
     for origin in origins_vox[1:]:
         if remaining.shape[0] == 0:
@@ -224,8 +240,8 @@ def occluded_and_invalid(
         if np.array_equal(origin, previous):
             continue
         previous = origin
-        seen = _pass(occ, remaining, origin.astype(np.float32), inherit, exit_at_zero, False)
-        remaining = _still_hidden(remaining, seen)
-    invalid = np.zeros(grid.dims, dtype=bool)
+        seen = _pass(occ_bricks, dims, remaining, origin.astype(np.float32), inherit, exit_at_zero, False)
+        remaining = _still_hidden(remaining, seen, dims[1], dims[2])
+    invalid = np.zeros(dims, dtype=bool)
     invalid[remaining[:, 0], remaining[:, 1], remaining[:, 2]] = True
     return occluded, invalid
