@@ -22,7 +22,7 @@ that row; the row is walked last), so results do not depend on thread timing.
 from __future__ import annotations
 
 from functools import cache
-from typing import Literal
+from typing import Any, Literal
 
 import numba as nb
 import numpy as np
@@ -58,7 +58,7 @@ def _brick(x: int, y: int, z: int, nby: int, nbz: int) -> int:
     return ((((x >> 2) * nby + (y >> 2)) * nbz + (z >> 2)) << 6) | ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)
 
 
-def _to_bricks(grid: NDArray[np.generic]) -> NDArray[np.generic]:
+def _to_bricks(grid: NDArray[Any]) -> NDArray[Any]:
     """(X, Y, Z) array -> flat brick layout, padded to multiples of 4 (walks touch neighbours along
     every axis; in C order an x step is a new cache line and page, in bricks it mostly is not)."""
     padded = np.pad(grid, [(0, -n % 4) for n in grid.shape])
@@ -66,7 +66,7 @@ def _to_bricks(grid: NDArray[np.generic]) -> NDArray[np.generic]:
     return np.ascontiguousarray(padded.reshape(bx, 4, by, 4, bz, 4).transpose(0, 2, 4, 1, 3, 5)).reshape(-1)
 
 
-def _from_bricks(flat: NDArray[np.generic], dims: tuple[int, int, int]) -> NDArray[np.generic]:
+def _from_bricks(flat: NDArray[Any], dims: tuple[int, int, int]) -> NDArray[Any]:
     """Inverse of :func:`_to_bricks`."""
     bx, by, bz = ((n + 3) // 4 for n in dims)
     grid = flat.reshape(bx, by, bz, 4, 4, 4).transpose(0, 3, 1, 4, 2, 5).reshape(4 * bx, 4 * by, 4 * bz)
