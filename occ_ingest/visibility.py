@@ -143,6 +143,37 @@ def _walk(
     return result
 
 
+@nb.njit(cache=True)
+def _visit_part(
+    occ: NDArray[np.uint8],
+    state: NDArray[np.int8],
+    seen: NDArray[np.bool_],
+    dims: tuple[int, int, int],
+    coords: NDArray[np.int16],
+    origin: NDArray[np.float32],
+    part: int,
+    inherit: bool,
+    exit_at_zero: bool,
+    last_visit_wins: bool,
+) -> None:
+    """Visit, in order, the voxels of ``coords`` with y < row (part 0), y > row (1) or y == row (2)."""
+    nx, ny, nz = dims
+    nby, nbz = (ny + 3) // 4, (nz + 3) // 4
+    row = int(np.floor(origin[1]))
+    walk_row = row if part != 2 else -1
+    path = np.empty(nx + ny + nz + 4, dtype=np.int64)
+    for i in range(coords.shape[0]):
+        x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
+        if (part == 0 and y >= row) or (part == 1 and y <= row) or (part == 2 and y != row):
+            continue
+        here = _brick(x, y, z, nby, nbz)
+        cached = state[here] if inherit else _UNKNOWN
+        if cached == _UNKNOWN:
+            cached = _walk(occ, state, path, dims, x, y, z, origin, walk_row, exit_at_zero)
+        if last_visit_wins or cached == _FREE:
+            seen[here] = cached == _FREE
+
+
 @nb.njit(parallel=True, cache=True)
 def _pass(
     occ: NDArray[np.uint8],
@@ -157,29 +188,14 @@ def _pass(
 
     Returns a flat brick-layout grid. The reference's order visits some voxels twice: with
     ``last_visit_wins`` the later visit decides (as for ``.occluded``), else either visit seeing the
-    origin is enough (as for ``.invalid``).
+    origin is enough (as for ``.invalid``). The halves either side of the origin's y row run in
+    parallel (their walks never enter each other), then the row.
     """
-    nx, ny, nz = dims
-    nby, nbz = (ny + 3) // 4, (nz + 3) // 4
     state = np.zeros(occ.size, dtype=np.int8)
     seen = np.zeros(occ.size, dtype=np.bool_)
-    row = int(np.floor(origin[1]))
-    # parts 0 and 1 (the halves y < row and y > row) in parallel, then part 2 (the row itself).
-    for part in range(2):
-        for half_part in nb.prange(2 if part == 0 else 1):
-            which = half_part if part == 0 else 2
-            walk_row = row if which != 2 else -1
-            path = np.empty(nx + ny + nz + 4, dtype=np.int64)
-            for i in range(coords.shape[0]):
-                x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
-                if (which == 0 and y >= row) or (which == 1 and y <= row) or (which == 2 and y != row):
-                    continue
-                here = _brick(x, y, z, nby, nbz)
-                cached = state[here] if inherit else _UNKNOWN
-                if cached == _UNKNOWN:
-                    cached = _walk(occ, state, path, dims, x, y, z, origin, walk_row, exit_at_zero)
-                if last_visit_wins or cached == _FREE:
-                    seen[here] = cached == _FREE
+    for part in nb.prange(2):
+        _visit_part(occ, state, seen, dims, coords, origin, part, inherit, exit_at_zero, last_visit_wins)
+    _visit_part(occ, state, seen, dims, coords, origin, 2, inherit, exit_at_zero, last_visit_wins)
     return seen
 
 
