@@ -514,6 +514,13 @@ def convert_sequence(
     }
     digest = config_digest({"config": config, "inputs": inputs})
     resume = _check_existing(out_seq, digest, force) and not force
+    if not resume:
+        # Record the config before the first frame, so that an interrupted run resumes (not refused).
+        stub = build_manifest(
+            command="occ-ingest stu", config={"config": config, "inputs": inputs}, inputs=inputs, complete=False
+        )
+        stub["config_digest"] = digest
+        atomic.write_text(out_seq / "manifest.json", _dumps(stub))
     notes: list[str] = []
     calib = _resolve_calib(sequence, config, notes)
     cache = _ScanCache(sequence, config.scan_filter)
@@ -570,7 +577,7 @@ def convert_sequence(
         report("images", i + 1, len(frames))
 
     nonfinite = cache.nonfinite_points(n_needed)
-    if written or not resume or not (out_seq / "manifest.json").exists():
+    if written or not resume or (read_manifest(out_seq / "manifest.json") or {}).get("complete") is False:
         write_calib(out_seq / "calib.txt", calib)
         Tr = calib.T_cam_lidar
         write_poses(out_seq / "poses.txt", Tr @ poses @ np.linalg.inv(Tr))
