@@ -514,13 +514,6 @@ def convert_sequence(
     }
     digest = config_digest({"config": config, "inputs": inputs})
     resume = _check_existing(out_seq, digest, force) and not force
-    if not resume:
-        # Record the config before the first frame, so that an interrupted run resumes (not refused).
-        stub = build_manifest(
-            command="occ-ingest stu", config={"config": config, "inputs": inputs}, inputs=inputs, complete=False
-        )
-        stub["config_digest"] = digest
-        atomic.write_text(out_seq / "manifest.json", _dumps(stub))
     notes: list[str] = []
     calib = _resolve_calib(sequence, config, notes)
     cache = _ScanCache(sequence, config.scan_filter)
@@ -540,6 +533,13 @@ def convert_sequence(
         poses, None if times is None else times[: len(poses)], config.odometry.max_speed
     )
 
+    if not resume:
+        # Record the config before the first frame, so that an interrupted run resumes (not refused).
+        stub = build_manifest(
+            command="occ-ingest stu", config={"config": config, "inputs": inputs}, inputs=inputs, complete=False
+        )
+        stub["config_digest"] = digest
+        atomic.write_text(out_seq / "manifest.json", _dumps(stub))
     stats: list[FrameStats] = []
     skipped_unlabelled: list[int] = []
     written = reused = 0
