@@ -188,9 +188,11 @@ def open_sequence(root: Path, name: str, camera_config: Path | None = None) -> S
                 raise InputError(
                     f"{path / 'labels' / f'{index:06d}.label'}: missing (one label file per scan)"
                 )
-            n_labels, n_points = label.stat().st_size // 4, scan_point_count(scan)
-            if label.stat().st_size % 4 or n_labels != n_points:
-                raise FormatError(f"{label}: {n_labels} labels, expected {n_points} (one uint32 per point)")
+            size, n_points = label.stat().st_size, scan_point_count(scan)
+            if size % 4:
+                raise FormatError(f"{label}: size {size} bytes is not a multiple of 4 (one uint32 per point)")
+            if size // 4 != n_points:
+                raise FormatError(f"{label}: {size // 4} labels, expected {n_points} (one uint32 per point)")
         labels = tuple(label_files[i] for i in range(len(scan_paths)))
     images = tuple(
         p if (p := path / IMAGE_FOLDER / f"{i:06d}.png").is_file() else None for i in range(len(scan_paths))
