@@ -333,7 +333,10 @@ def load_or_estimate_poses(
     poses = []
     for index in range(n_needed):
         raw = read_scan(sequence.scans[index])
-        poses.append(odometry.register(raw[np.all(np.isfinite(raw[:, :3]), axis=1)]))
+        try:
+            poses.append(odometry.register(raw[np.all(np.isfinite(raw[:, :3]), axis=1)]))
+        except InputError as err:  # name the scan file in the one-line message
+            raise InputError(f"{sequence.scans[index]}: {err}") from err
         if on_scan is not None:
             on_scan(index)
     return np.stack(poses), "kiss-icp"
