@@ -541,7 +541,10 @@ def convert_sequence(
     if not resume:
         # Record the config before the first frame, so that an interrupted run resumes (not refused).
         stub = build_manifest(
-            command="occ-ingest stu", config={"config": config, "inputs": inputs}, inputs=inputs, complete=False
+            command="occ-ingest stu",
+            config={"config": config, "inputs": inputs},
+            inputs=inputs,
+            complete=False,
         )
         stub["config_digest"] = digest
         atomic.write_text(out_seq / "manifest.json", _dumps(stub))
