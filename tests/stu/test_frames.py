@@ -75,8 +75,12 @@ def test_frame_uses_its_future_origins_and_the_last_frame_only_its_own(labelled_
         labels = read_voxel_labels(voxels / f"{frame:06d}.label", SMALL_GRID)
         np.testing.assert_array_equal(labels != 0, occ)
         expected_occluded, expected_invalid = occluded_and_invalid(occ, np.array(origins, float), SMALL_GRID)
-        np.testing.assert_array_equal(read_voxel_bits(voxels / f"{frame:06d}.occluded", SMALL_GRID), expected_occluded)
-        np.testing.assert_array_equal(read_voxel_bits(voxels / f"{frame:06d}.invalid", SMALL_GRID), expected_invalid)
+        np.testing.assert_array_equal(
+            read_voxel_bits(voxels / f"{frame:06d}.occluded", SMALL_GRID), expected_occluded
+        )
+        np.testing.assert_array_equal(
+            read_voxel_bits(voxels / f"{frame:06d}.invalid", SMALL_GRID), expected_invalid
+        )
     # The last frame has no other viewpoint: invalid = occluded and free.
     invalid_10 = read_voxel_bits(voxels / "000010.invalid", SMALL_GRID)
     occluded_10 = read_voxel_bits(voxels / "000010.occluded", SMALL_GRID)

@@ -84,7 +84,7 @@ def golden(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, StuResult]:
     return base / "out", result
 
 
-def _nonzero(grid: np.ndarray) -> dict[tuple[int, int, int], int]:
+def _nonzero(grid: np.ndarray) -> dict[tuple[int, ...], int]:
     return {tuple(int(v) for v in idx): int(grid[tuple(idx)]) for idx in np.argwhere(grid)}
 
 
@@ -163,22 +163,19 @@ def test_frame_statistics(golden: tuple[Path, StuResult]) -> None:
 
 
 def test_range_gate_is_inclusive_and_ego_box_open() -> None:
-    gate = ScanFilter()
-    points = np.array(
-        [
-            [0.0, 2.5, 0.0],  # r = min: kept
-            [0.0, 2.4999, 0.0],
-            [70.0, 0.0, 0.0],  # r = max: kept
-            [70.001, 0.0, 0.0],
-            [42.0, 56.0, 0.0],  # r = 70 exactly
-            [2.9, 1.9, 0.0],  # inside the box
-            [3.0, 1.0, 0.0],  # on the box's x_max edge: kept (open box)
-            [-2.0, 1.0, 2.0],  # on x_min: kept
-            [2.5, 2.0, 0.0],  # on |y| = 2: kept
-            [np.nan, 3.0, 0.0],
-            [np.inf, 0.0, 0.0],
-        ],
-        dtype=np.float32,
-    )
-    assert gate.keep(points).tolist() == [True, False, True, False, True, False, True, True, True, False, False]
+    cases = [
+        ((0.0, 2.5, 0.0), True),  # r = min: kept
+        ((0.0, 2.4999, 0.0), False),
+        ((70.0, 0.0, 0.0), True),  # r = max: kept
+        ((70.001, 0.0, 0.0), False),
+        ((42.0, 56.0, 0.0), True),  # r = 70 exactly
+        ((2.9, 1.9, 0.0), False),  # inside the ego box
+        ((3.0, 1.0, 0.0), True),  # on the box's x_max face: kept (open box)
+        ((-2.0, 1.0, 2.0), True),  # on x_min
+        ((2.5, 2.0, 0.0), True),  # on |y| = 2
+        ((np.nan, 3.0, 0.0), False),
+        ((np.inf, 0.0, 0.0), False),
+    ]
+    points = np.array([p for p, _ in cases], dtype=np.float32)
+    assert ScanFilter().keep(points).tolist() == [keep for _, keep in cases]
     assert ScanFilter(ego_box=None).keep(points[5:6]).tolist() == [True]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -142,7 +143,8 @@ def test_manifest_holds_config_version_inputs_and_frame_stats(run: tuple[Path, P
     assert manifest["version"] == __version__
     assert manifest["command"] == "occ-ingest stu"
     config = manifest["config"]["config"]
-    assert (config["future"], config["stride"], config["frames"], config["label_map"]) == (2, 1, [0, 2], "occood")
+    assert (config["future"], config["stride"], config["frames"]) == (2, 1, [0, 2])
+    assert config["label_map"] == "occood" and config["visibility"] == "reference"
     assert config["scan_filter"] == {"min_range": 2.5, "max_range": 70.0, "ego_box": [-2.0, 3.0, 2.0]}
     inputs = manifest["inputs"]
     assert inputs["sequence"] == str(root / SEQ) and inputs["scans"] == N_SCANS and inputs["labels"] is True
@@ -163,12 +165,14 @@ def test_manifest_holds_config_version_inputs_and_frame_stats(run: tuple[Path, P
 
 
 def test_other_config_refused_via_cli_without_force(
-    run: tuple[Path, Path], run_cli, tmp_path: Path  # type: ignore[no-untyped-def]
+    run: tuple[Path, Path], run_cli: Callable[..., tuple[int, str, str]]
 ) -> None:
     root, out = run
     before = output_files(out)
-    args = ["stu", "--root", root, "--seq", SEQ, "--out", out, "--future", "1", "--stride", "1", "--frames", "0:2"]
-    code, _, err = run_cli(*args, "--camera-config", CAMERA_CONFIG)
+    options = ["--future", "1", "--stride", "1", "--frames", "0:2"]
+    code, _, err = run_cli(
+        "stu", "--root", root, "--seq", SEQ, "--out", out, *options, "--camera-config", CAMERA_CONFIG
+    )
     lines = [line for line in err.splitlines() if line.startswith("error:")]
     assert code == 1 and len(lines) == 1
     assert f"{out / SEQ / 'manifest.json'}: output was made with another config" in lines[0]

@@ -62,7 +62,9 @@ def test_all_frames_written_with_the_pose_source(runs: dict[str, Path]) -> None:
         assert manifest["nonfinite_points_dropped"] == 0
         assert manifest["pose_jumps"] == []
         assert [f["scans"] for f in manifest["frames"]] == [3, 2, 1]
-        raw_counts = [read_scan(fixture_path(SEQUENCE) / "velodyne" / f"{i:06d}.bin").shape[0] for i in range(3)]
+        raw_counts = [
+            read_scan(fixture_path(SEQUENCE) / "velodyne" / f"{i:06d}.bin").shape[0] for i in range(3)
+        ]
         assert [f["points"] for f in manifest["frames"]] == raw_counts  # all points, cropped by the gate
         assert any("calib.txt copied" in note for note in manifest["notes"])
 

@@ -7,11 +7,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.stu import StuConfig, convert_sequence, open_sequence
+from converters.stu import ProgressCallback, StuConfig, StuResult, convert_sequence, open_sequence
 from occ_ingest.errors import OutputExistsError
-from tests.stu.helpers import SMALL_GRID, frame_files, output_files, pose, ring, write_sequence, written_frames
+from tests.stu.helpers import (
+    SMALL_GRID,
+    frame_files,
+    output_files,
+    pose,
+    ring,
+    write_sequence,
+    written_frames,
+)
 
 N_SCANS = 6
+FirstRun = tuple[Path, Path, dict[Path, int], dict[Path, bytes]]
 CONFIG = StuConfig(future=2, stride=1, grid=SMALL_GRID)
 
 
@@ -23,7 +32,13 @@ def make_sequence(root: Path) -> None:
     write_sequence(root, "5", scans, labels, poses)
 
 
-def convert(root: Path, out: Path, config: StuConfig = CONFIG, force: bool = False, progress=None):  # type: ignore[no-untyped-def]
+def convert(
+    root: Path,
+    out: Path,
+    config: StuConfig = CONFIG,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+) -> StuResult:
     return convert_sequence(open_sequence(root, "5"), out, config, force=force, progress=progress)
 
 
@@ -33,7 +48,7 @@ def no_temporary_files(out: Path) -> None:
 
 
 @pytest.fixture
-def first_run(tmp_path: Path) -> tuple[Path, Path, dict[Path, int], dict[Path, bytes]]:
+def first_run(tmp_path: Path) -> FirstRun:
     make_sequence(tmp_path / "in")
     result = convert(tmp_path / "in", tmp_path / "out")
     assert result.written == N_SCANS and result.reused == 0
@@ -41,7 +56,7 @@ def first_run(tmp_path: Path) -> tuple[Path, Path, dict[Path, int], dict[Path, b
     return tmp_path / "in", tmp_path / "out", files, {p: p.read_bytes() for p in files}
 
 
-def test_finished_rerun_writes_nothing(first_run: tuple[Path, Path, dict[Path, int], dict[Path, bytes]]) -> None:
+def test_finished_rerun_writes_nothing(first_run: FirstRun) -> None:
     root, out, files, _ = first_run
     result = convert(root, out)
     assert (result.written, result.reused) == (0, N_SCANS)
@@ -50,7 +65,7 @@ def test_finished_rerun_writes_nothing(first_run: tuple[Path, Path, dict[Path, i
 
 
 def test_rerun_after_deleting_frames_rewrites_only_those(
-    first_run: tuple[Path, Path, dict[Path, int], dict[Path, bytes]],
+    first_run: FirstRun,
 ) -> None:
     root, out, files, contents = first_run
     deleted = frame_files(out, "5", 4)
@@ -71,11 +86,13 @@ def test_rerun_after_deleting_frames_rewrites_only_those(
 
 
 def test_other_config_is_refused_without_force_and_redone_with_it(
-    first_run: tuple[Path, Path, dict[Path, int], dict[Path, bytes]],
+    first_run: FirstRun,
 ) -> None:
     root, out, files, _ = first_run
     other = StuConfig(future=1, stride=1, grid=SMALL_GRID)
-    with pytest.raises(OutputExistsError, match=r"manifest\.json: output was made with another config .*--force"):
+    with pytest.raises(
+        OutputExistsError, match=r"manifest\.json: output was made with another config .*--force"
+    ):
         convert(root, out, other)
     assert output_files(out) == files  # nothing touched
     result = convert(root, out, other, force=True)
@@ -90,7 +107,7 @@ def test_other_config_is_refused_without_force_and_redone_with_it(
 
 
 def test_force_with_the_same_config_redoes_every_frame(
-    first_run: tuple[Path, Path, dict[Path, int], dict[Path, bytes]],
+    first_run: FirstRun,
 ) -> None:
     root, out, files, contents = first_run
     result = convert(root, out, force=True)
@@ -125,7 +142,7 @@ def test_outputs_are_written_atomically(tmp_path: Path, monkeypatch: pytest.Monk
     """A failure while a file is being written leaves neither a partial file nor a temporary one."""
     make_sequence(tmp_path / "in")
     out = tmp_path / "out"
-    import occ_ingest.atomic as atomic
+    from occ_ingest import atomic
 
     replaced: list[str] = []
     real_replace = atomic.os.replace

@@ -40,8 +40,9 @@ def test_wall_hides_what_is_behind_it_from_the_current_origin(mode: str) -> None
     # The shadow's edge runs from the sensor over the wall's end (10 m, 10 m): y = x.
     assert occluded[25:, 36, 4].all()  # (21.. m, 16 m): in the shadow
     # Free space between the sensor and the wall, behind the sensor and past the wall's end is visible.
-    for free in [(slice(5, 14), 20, 4), (slice(0, 4), 20, 4), (slice(15, 18), 36, 4), (10, slice(0, 40), 4)]:
-        assert not occluded[free].any() and not invalid[free].any()
+    free = np.zeros(GRID.dims, dtype=bool)
+    free[5:14, 20, 4] = free[0:4, 20, 4] = free[15:18, 36, 4] = free[10, :, 4] = True
+    assert not occluded[free].any() and not invalid[free].any()
     assert occluded.sum() == invalid.sum() + occ.sum()  # one origin: invalid = occluded and free
 
 
