@@ -206,9 +206,11 @@ def open_sequence(root: Path, name: str, camera_config: Path | None = None) -> S
                 raise InputError(
                     f"{path / 'labels' / f'{index:06d}.label'}: missing (one label file per scan)"
                 )
-            n_labels, n_points = label.stat().st_size // 4, scan_point_count(scan)
-            if label.stat().st_size % 4 or n_labels != n_points:
-                raise FormatError(f"{label}: {n_labels} labels, expected {n_points} (one uint32 per point)")
+            size, n_points = label.stat().st_size, scan_point_count(scan)
+            if size % 4:
+                raise FormatError(f"{label}: size {size} bytes is not a multiple of 4 (one uint32 per point)")
+            if size // 4 != n_points:
+                raise FormatError(f"{label}: {size // 4} labels, expected {n_points} (one uint32 per point)")
         labels = tuple(label_files[i] for i in range(len(scan_paths)))
     images = tuple(
         p if (p := path / IMAGE_FOLDER / f"{i:06d}.png").is_file() else None for i in range(len(scan_paths))
@@ -356,7 +358,10 @@ def load_or_estimate_poses(
     poses = []
     for index in range(n_needed):
         raw = read_scan(sequence.scans[index])
-        poses.append(odometry.register(raw[np.all(np.isfinite(raw[:, :3]), axis=1)]))
+        try:
+            poses.append(odometry.register(raw[np.all(np.isfinite(raw[:, :3]), axis=1)]))
+        except InputError as err:  # name the scan file in the one-line message
+            raise InputError(f"{sequence.scans[index]}: {err}") from err
         if on_scan is not None:
             on_scan(index)
     return np.stack(poses), "kiss-icp"
@@ -577,6 +582,16 @@ def convert_sequence(
     )
 
     images = _FrontImages(sequence, out_seq, config.camera)
+    if not resume:
+        # Record the config before the first frame, so that an interrupted run resumes (not refused).
+        stub = build_manifest(
+            command="occ-ingest stu",
+            config={"config": config, "inputs": inputs},
+            inputs=inputs,
+            complete=False,
+        )
+        stub["config_digest"] = digest
+        atomic.write_text(out_seq / "manifest.json", _dumps(stub))
     stats: list[FrameStats] = []
     skipped_unlabelled: list[int] = []
     written = reused = 0
@@ -619,7 +634,7 @@ def convert_sequence(
         report("voxelize", done + 1, len(frames))
 
     nonfinite = cache.nonfinite_points(n_needed)
-    if written or not resume or not (out_seq / "manifest.json").exists():
+    if written or not resume or (read_manifest(out_seq / "manifest.json") or {}).get("complete") is False:
         write_calib(out_seq / "calib.txt", calib)
         Tr = calib.T_cam_lidar
         write_poses(out_seq / "poses.txt", Tr @ poses @ np.linalg.inv(Tr))
