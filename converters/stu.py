@@ -644,6 +644,7 @@ def convert_sequence(
             command="occ-ingest stu",
             config={"config": config, "inputs": inputs},
             inputs=inputs,
+            complete=True,
             label_map=label_map.name,
             pose_source=pose_source,
             poses_written=len(poses),
