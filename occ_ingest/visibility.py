@@ -147,31 +147,44 @@ def _walk(
 def _visit_part(
     occ: NDArray[np.uint8],
     state: NDArray[np.int8],
-    seen: NDArray[np.bool_],
+    marks: NDArray[np.bool_],
     dims: tuple[int, int, int],
     coords: NDArray[np.int16],
     origin: NDArray[np.float32],
     part: int,
     inherit: bool,
     exit_at_zero: bool,
-    last_visit_wins: bool,
-) -> None:
-    """Visit, in order, the voxels of ``coords`` with y < row (part 0), y > row (1) or y == row (2)."""
+    occlusion: bool,
+) -> int:
+    """Visit, in order, the voxels of ``coords`` with y < row (part 0), y > row (1) or y == row (2).
+
+    Occlusion pass: ``marks`` becomes "sees the origin" (the reference's order visits some voxels
+    twice; the later visit decides). Invalid pass: ``marks`` holds the voxels hidden from every
+    origin so far; those are walked, and one seeing this origin leaves (as the reference's
+    ``invalid_ = min(invalid_, occludedBy_)``). Returns how many left.
+    """
     nx, ny, nz = dims
     nby, nbz = (ny + 3) // 4, (nz + 3) // 4
     row = int(np.floor(origin[1]))
     walk_row = row if part != 2 else -1
     path = np.empty(nx + ny + nz + 4, dtype=np.int64)
+    left = 0
     for i in range(coords.shape[0]):
         x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
         if (part == 0 and y >= row) or (part == 1 and y <= row) or (part == 2 and y != row):
             continue
         here = _brick(x, y, z, nby, nbz)
+        if not occlusion and not marks[here]:
+            continue
         cached = state[here] if inherit else _UNKNOWN
         if cached == _UNKNOWN:
             cached = _walk(occ, state, path, dims, x, y, z, origin, walk_row, exit_at_zero)
-        if last_visit_wins or cached == _FREE:
-            seen[here] = cached == _FREE
+        if occlusion:
+            marks[here] = cached == _FREE
+        elif cached == _FREE:
+            marks[here] = False
+            left += 1
+    return left
 
 
 @nb.njit(parallel=True, cache=True)
@@ -180,33 +193,33 @@ def _pass(
     dims: tuple[int, int, int],
     coords: NDArray[np.int16],
     origin: NDArray[np.float32],
+    marks: NDArray[np.bool_],
     inherit: bool,
     exit_at_zero: bool,
-    last_visit_wins: bool,
-) -> NDArray[np.bool_]:
-    """Which voxels of ``coords`` ((M, 3) indices in visiting order) see ``origin`` (voxel units)?
-
-    Returns a flat brick-layout grid. The reference's order visits some voxels twice: with
-    ``last_visit_wins`` the later visit decides (as for ``.occluded``), else either visit seeing the
-    origin is enough (as for ``.invalid``). The halves either side of the origin's y row run in
-    parallel (their walks never enter each other), then the row.
-    """
+    occlusion: bool,
+) -> int:
+    """One origin (voxel units) over the voxels ``coords`` ((M, 3), visiting order), updating
+    ``marks`` (flat, brick layout; see :func:`_visit_part`). The halves either side of the origin's
+    y row run in parallel (their walks never enter each other), then the row."""
     state = np.zeros(occ.size, dtype=np.int8)
-    seen = np.zeros(occ.size, dtype=np.bool_)
+    left = np.zeros(2, dtype=np.int64)
     for part in nb.prange(2):
-        _visit_part(occ, state, seen, dims, coords, origin, part, inherit, exit_at_zero, last_visit_wins)
-    _visit_part(occ, state, seen, dims, coords, origin, 2, inherit, exit_at_zero, last_visit_wins)
-    return seen
+        left[part] = _visit_part(
+            occ, state, marks, dims, coords, origin, part, inherit, exit_at_zero, occlusion
+        )
+    return left.sum() + _visit_part(
+        occ, state, marks, dims, coords, origin, 2, inherit, exit_at_zero, occlusion
+    )
 
 
 @nb.njit(cache=True)
-def _still_hidden(coords: NDArray[np.int16], seen: NDArray[np.bool_], ny: int, nz: int) -> NDArray[np.int16]:
-    """The rows of ``coords`` ((M, 3) indices) whose voxel did not see the origin, in order."""
+def _marked(coords: NDArray[np.int16], marks: NDArray[np.bool_], ny: int, nz: int) -> NDArray[np.int16]:
+    """The rows of ``coords`` ((M, 3) indices) whose voxel is marked (brick layout), in order."""
     nby, nbz = (ny + 3) // 4, (nz + 3) // 4
     out = np.empty_like(coords)
     n = 0
     for i in range(coords.shape[0]):
-        if not seen[_brick(coords[i, 0], coords[i, 1], coords[i, 2], nby, nbz)]:
+        if marks[_brick(coords[i, 0], coords[i, 1], coords[i, 2], nby, nbz)]:
             out[n] = coords[i]
             n += 1
     return out[:n]
@@ -245,19 +258,25 @@ def occluded_and_invalid(
     dims = grid.dims
     occ_bricks = _to_bricks(occ.astype(np.uint8))
     order = _shell_order(*dims)
-    seen = _pass(occ_bricks, dims, order, origins_vox[0].astype(np.float32), inherit, exit_at_zero, True)
+    seen = np.zeros(occ_bricks.size, dtype=bool)
+    _pass(occ_bricks, dims, order, origins_vox[0].astype(np.float32), seen, inherit, exit_at_zero, True)
     occluded = ~_from_bricks(seen, dims)
-    remaining = _still_hidden(order, _to_bricks(~occluded | occ), dims[1], dims[2])
+    hidden = _to_bricks(occluded & ~occ)
+    remaining = _marked(order, hidden, dims[1], dims[2])
+    n_hidden = n_listed = remaining.shape[0]
     previous = origins_vox[0]
     for origin in origins_vox[1:]:
-        if remaining.shape[0] == 0:
+        if n_hidden == 0:
             break
         # A repeated origin (a standing vehicle) cannot see more than it saw.
         if np.array_equal(origin, previous):
             continue
         previous = origin
-        seen = _pass(occ_bricks, dims, remaining, origin.astype(np.float32), inherit, exit_at_zero, False)
-        remaining = _still_hidden(remaining, seen, dims[1], dims[2])
-    invalid = np.zeros(dims, dtype=bool)
-    invalid[remaining[:, 0], remaining[:, 1], remaining[:, 2]] = True
+        n_hidden -= _pass(
+            occ_bricks, dims, remaining, origin.astype(np.float32), hidden, inherit, exit_at_zero, False
+        )
+        if n_hidden < 0.75 * n_listed:  # drop the voxels that left once enough have
+            remaining = _marked(remaining, hidden, dims[1], dims[2])
+            n_listed = remaining.shape[0]
+    invalid = _from_bricks(hidden, dims)
     return occluded, invalid
