@@ -102,7 +102,8 @@ def _check_scans(seq: Path, report: SequenceReport) -> dict[int, Path]:
     return scans
 
 
-def _check_voxels(seq: Path, report: SequenceReport, grid: VoxelGridSpec) -> None:
+def _check_voxels(seq: Path, report: SequenceReport, grid: VoxelGridSpec) -> list[int]:
+    """Check voxel file sizes and sets; return the frame numbers found (a stride may skip scans)."""
     folder = seq / "voxels"
     expected_size = {s: voxels.bit_file_bytes(grid) for s in voxels.BIT_SUFFIXES}
     expected_size[voxels.LABEL_SUFFIX] = voxels.label_file_bytes(grid)
@@ -121,9 +122,11 @@ def _check_voxels(seq: Path, report: SequenceReport, grid: VoxelGridSpec) -> Non
         # The SemanticKITTI test split ships only .bin; a .label frame needs .invalid beside it.
         if number in by_suffix[voxels.LABEL_SUFFIX] and ".invalid" in missing:
             report.problems.append(f"{folder}/{number:06d}.label: no matching .invalid file")
+    return all_frames
 
 
-def _check_images(seq: Path, report: SequenceReport) -> dict[str, int]:
+def _check_images(seq: Path, report: SequenceReport, voxel_frames: list[int]) -> dict[str, int]:
+    """KITTI image_2/image_3 are numbered without gaps; VAA-STU image/<camera>/ follows the voxel frames."""
     counts = {}
     folders = [seq / "image_2", seq / "image_3", *sorted((seq / "image").glob("*"))]
     for folder in folders:
@@ -133,7 +136,14 @@ def _check_images(seq: Path, report: SequenceReport) -> dict[str, int]:
         key = str(folder.relative_to(seq))
         counts[key] = len(images)
         report.counts[key] = len(images)
-        _check_numbering(images, folder, report)
+        if folder.parent.name == "image" and voxel_frames:
+            extra = sorted(set(images) - set(voxel_frames))
+            if extra:
+                report.problems.append(
+                    f"{folder}: {len(extra)} image(s) without voxel frame, e.g. {extra[0]:06d}"
+                )
+        else:
+            _check_numbering(images, folder, report)
     if "image_2" in counts and "image_3" in counts and counts["image_2"] != counts["image_3"]:
         report.problems.append(
             f"{seq}: image_2 has {counts['image_2']} images, image_3 has {counts['image_3']}"
@@ -141,7 +151,10 @@ def _check_images(seq: Path, report: SequenceReport) -> dict[str, int]:
     return counts
 
 
-def _check_text_files(seq: Path, report: SequenceReport, n_frames: int | None, stereo: bool) -> None:
+def _check_text_files(
+    seq: Path, report: SequenceReport, n_frames: int | None, stereo: bool, min_rows: int = 0
+) -> None:
+    """calib keys; poses/times rows: ``n_frames`` when known, else at least ``min_rows``."""
     calib_path = seq / "calib.txt"
     if calib_path.exists():
         try:
@@ -167,17 +180,21 @@ def _check_text_files(seq: Path, report: SequenceReport, n_frames: int | None, s
         report.counts[name] = rows
         if n_frames is not None and rows != n_frames:
             report.problems.append(f"{path}: {rows} rows, expected {n_frames} (one per frame)")
+        elif rows < min_rows:
+            report.problems.append(
+                f"{path}: {rows} rows, expected at least {min_rows} (up to the last voxel frame)"
+            )
 
 
 def check_sequence(seq: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> SequenceReport:
     """Validate one sequence folder: scans, labels, voxels, images, calib, poses and times."""
     report = SequenceReport(path=seq)
     scans = _check_scans(seq, report) if (seq / "velodyne").is_dir() else {}
-    if (seq / "voxels").is_dir():
-        _check_voxels(seq, report, grid)
-    images = _check_images(seq, report)
-    n_frames = len(scans) if scans else images.get("image_2") or next(iter(images.values()), None)
-    _check_text_files(seq, report, n_frames, stereo="image_3" in images)
+    voxel_frames = _check_voxels(seq, report, grid) if (seq / "voxels").is_dir() else []
+    images = _check_images(seq, report, voxel_frames)
+    n_frames = len(scans) if scans else images.get("image_2")
+    min_rows = voxel_frames[-1] + 1 if voxel_frames else 0
+    _check_text_files(seq, report, n_frames, stereo="image_3" in images, min_rows=min_rows)
     return report
 
 

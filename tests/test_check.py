@@ -76,3 +76,23 @@ def test_not_a_dataset(tmp_path: Path, run_cli) -> None:
 def test_real_fixture_layouts(relative: str) -> None:
     report = check_path(fixture_path(relative))
     assert report.sequences and report.sequences[0].counts["scans"] >= 1
+
+
+def test_vaa_stu_layout_with_stride_is_valid(tmp_path: Path) -> None:
+    seq = tmp_path / "1"
+    empty = np.zeros((256, 256, 32), np.uint16)
+    for frame in (0, 5):
+        write_voxel_labels(seq / "voxels" / f"{frame:06d}.label", empty)
+        for suffix in (".bin", ".invalid", ".occluded"):
+            write_voxel_bits(seq / "voxels" / f"{frame:06d}{suffix}", empty)
+        (seq / "image" / "port_a_cam_0").mkdir(parents=True, exist_ok=True)
+        (seq / "image" / "port_a_cam_0" / f"{frame:06d}.png").write_bytes(b"png")
+    write_calib(seq / "calib.txt", KittiCalib.from_camera(np.eye(3, 4), np.eye(4)))
+    write_poses(seq / "poses.txt", np.tile(np.eye(4), (10, 1, 1)))
+    save_npy(tmp_path / "labels" / "1" / "000000_1_1.npy", np.zeros((256, 256, 32), np.float32))
+    assert check_path(tmp_path).problems == []
+    write_poses(seq / "poses.txt", np.tile(np.eye(4), (3, 1, 1)))
+    (seq / "image" / "port_a_cam_0" / "000003.png").write_bytes(b"png")
+    problems = "\n".join(check_path(tmp_path).problems)
+    assert "poses.txt: 3 rows, expected at least 6" in problems
+    assert "1 image(s) without voxel frame, e.g. 000003" in problems
