@@ -50,8 +50,25 @@ def pixel_rays(camera: Any, u: NDArray[np.floating], v: NDArray[np.floating]) ->
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
 
+def encode_png(rgb: NDArray[np.uint8]) -> bytes:
+    """8-bit RGB (H, W, 3) as PNG bytes: zlib level 1 with the "up" filter (fast on upscaled renders)."""
+    try:
+        import cv2
+    except ImportError as err:  # pragma: no cover - opencv is a dependency
+        raise DependencyError(f"opencv is needed to write images: {err}") from err
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[:, :, ::-1]), params)
+    if not ok:
+        raise FormatError("PNG encoding failed")
+    return bytes(data.tobytes())
+
+
 class CameraRenderer:
-    """Renders RGB images of a scene mesh through one calibrated camera."""
+    """Renders RGB images of a scene mesh through one calibrated camera.
+
+    The per-pixel ray table (camera frame) is computed once, here; each render only rotates it
+    into the world and casts it (open3d, all cores).
+    """
 
     def __init__(self, raycaster: Raycaster, mesh: SceneMesh, camera: Any, scale: float = 0.5) -> None:
         self.raycaster = raycaster
@@ -62,40 +79,59 @@ class CameraRenderer:
         u = (np.arange(self.small[0]) + 0.5) * self.width / self.small[0] - 0.5
         v = (np.arange(self.small[1]) + 0.5) * self.height / self.small[1] - 0.5
         uu, vv = np.meshgrid(u, v)
-        self.rays_cam = pixel_rays(camera, uu, vv)
+        self.rays_cam = pixel_rays(camera, uu, vv).astype(np.float32)
+        self._colours = CLASS_COLORS.astype(np.float32)
+        self._sky = self._colours[0]
+
+    def render_small(
+        self, T_world_cam: NDArray[np.floating]
+    ) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+        """RGB (h, w, 3) uint8 and depth along the ray (h, w) float32 (inf = sky) at the cast resolution."""
+        pose = np.asarray(T_world_cam, dtype=np.float64)
+        dirs = self.rays_cam @ pose[:3, :3].T.astype(np.float32)
+        hits = self.raycaster.cast(pose[:3, 3], dirs)
+        w, h = self.small
+        rgb = np.empty((len(dirs), 3), dtype=np.float32)
+        rgb[:] = self._sky
+        index = np.flatnonzero(hits.triangle >= 0)
+        if len(index):
+            t = hits.t[index]
+            lambert = np.abs(np.einsum("ij,ij->i", hits.normal[index], dirs[index]))
+            fog = np.exp(t * np.float32(-1.0 / 250.0))
+            colour = self._colours[self.mesh.triangle_class[hits.triangle[index]]]
+            # colour * shade * fog + sky * (1 - fog), shade = 0.35 + 0.65 lambert.
+            rgb[index] = (colour * ((np.float32(0.35) + np.float32(0.65) * lambert) * fog)[:, None]) + (
+                self._sky * (np.float32(1.0) - fog)[:, None]
+            )
+        small_rgb = np.clip(rgb, 0, 255).astype(np.uint8).reshape(h, w, 3)
+        return small_rgb, hits.t.reshape(h, w)
 
     def render(self, T_world_cam: NDArray[np.floating]) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
         """RGB image (H, W, 3) uint8 and depth along the ray (H, W) float32 (inf = sky), full size."""
-        pose = np.asarray(T_world_cam, dtype=np.float64)
-        dirs = self.rays_cam @ pose[:3, :3].T
-        hits = self.raycaster.cast(pose[:3, 3], dirs)
-        hit = hits.triangle >= 0
-        cls = np.where(hit, self.mesh.triangle_class[np.maximum(hits.triangle, 0)], 0)
-        colour = CLASS_COLORS[cls].astype(np.float32)
-        lambert = np.abs(np.einsum("ij,ij->i", hits.normal, dirs.astype(np.float32)))
-        shade = np.where(hit, 0.35 + 0.65 * lambert, 1.0)[:, None]
-        fog = np.where(hit, np.exp(-np.where(hit, hits.t, 0.0) / 250.0), 0.0)[:, None].astype(np.float32)
-        rgb = colour * shade * fog + CLASS_COLORS[0].astype(np.float32) * (1.0 - fog)
-        w, h = self.small
-        small_rgb = np.clip(rgb, 0, 255).astype(np.uint8).reshape(h, w, 3)
-        small_depth = np.where(hit, hits.t, np.inf).astype(np.float32).reshape(h, w)
+        import cv2
+
+        small_rgb, small_depth = self.render_small(T_world_cam)
+        size = (self.width, self.height)
+        big_depth = np.asarray(cv2.resize(small_depth, size, interpolation=cv2.INTER_NEAREST), np.float32)
+        return self.upscale(small_rgb), big_depth
+
+    def upscale(self, small_rgb: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """Nearest-neighbour upscale of a :meth:`render_small` image to the full (H, W, 3)."""
         import cv2
 
         size = (self.width, self.height)
-        big_rgb = np.asarray(cv2.resize(small_rgb, size, interpolation=cv2.INTER_NEAREST), dtype=np.uint8)
-        big_depth = np.asarray(
-            cv2.resize(small_depth, size, interpolation=cv2.INTER_NEAREST), dtype=np.float32
-        )
-        return big_rgb, big_depth
+        return np.asarray(cv2.resize(small_rgb, size, interpolation=cv2.INTER_NEAREST), dtype=np.uint8)
 
     def write(self, path: Path, T_world_cam: NDArray[np.floating]) -> None:
-        """Render and write a PNG (8-bit RGB) atomically."""
-        try:
-            import cv2
-        except ImportError as err:  # pragma: no cover - opencv is a dependency
-            raise DependencyError(f"opencv is needed to write images: {err}") from err
-        rgb, _ = self.render(T_world_cam)
-        ok, data = cv2.imencode(".png", rgb[:, :, ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        if not ok:
-            raise FormatError(f"{path}: PNG encoding failed")
-        atomic.write_bytes(Path(path), data.tobytes())
+        """Render and write a full-size PNG (8-bit RGB) atomically."""
+        small_rgb, _ = self.render_small(T_world_cam)
+        write_png(path, self.upscale(small_rgb))
+
+
+def write_png(path: Path, rgb: NDArray[np.uint8]) -> None:
+    """Write an 8-bit RGB (H, W, 3) image as PNG atomically (:func:`encode_png`)."""
+    try:
+        data = encode_png(rgb)
+    except FormatError as err:
+        raise FormatError(f"{path}: {err}") from err
+    atomic.write_bytes(Path(path), data)

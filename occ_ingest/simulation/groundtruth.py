@@ -5,22 +5,30 @@ regular lattice per triangle (``spacing`` metres, default 0.07 = a third of a vo
 near the trajectory are kept, and per scan they are moved into the LiDAR frame and binned.
 Values: 0 empty, 1 inlier surface, 2 anomaly surface (anomaly wins in a shared voxel).
 A surface that only clips a voxel corner by less than about the spacing can be missed.
+
+On disk (reader and writer below): ``<seq>/ground_truth/occupancy/NNNNNN.npz``, a compressed numpy
+archive (``np.savez_compressed``) with one uint8 (256, 256, 32) array ``occupancy`` in (X, Y, Z)
+order of the SemanticKITTI grid (about 20-40 kB per scan instead of 4 MB as a ``.label`` file).
 """
 
 from __future__ import annotations
 
+import io
+import zipfile
 from pathlib import Path
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from occ_ingest.formats.voxels import read_voxel_labels
+from occ_ingest import atomic
+from occ_ingest.errors import FormatError, InputError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.simulation.mesh import SceneMesh
 
 GROUND_TRUTH_DIR = "ground_truth"
 OCCUPANCY_DIR = "occupancy"
+OCCUPANCY_KEY = "occupancy"
 POSES_LIDAR = "poses_lidar.txt"
 _TILE = 4.0
 
@@ -81,7 +89,7 @@ def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.f
     return out[:count].copy(), mesh.triangle_label[owner[:count]]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _bin_points(
     points: NDArray[np.float32],
     labels: NDArray[np.uint8],
@@ -92,7 +100,7 @@ def _bin_points(
     lo: NDArray[np.float64],
     voxel: float,
     dims: NDArray[np.int64],
-    out: NDArray[np.uint16],
+    out: NDArray[np.uint8],
 ) -> None:  # pragma: no cover - compiled
     ny, nz = dims[1], dims[2]
     for r in range(starts.shape[0]):
@@ -110,8 +118,10 @@ def _bin_points(
             if iz < 0 or iz >= nz:
                 continue
             flat = (ix * ny + iy) * nz + iz
-            value = 2 if labels[k] == 2 else 1
-            out[flat] = max(out[flat], value)
+            if labels[k] == 2:
+                out[flat] = 2
+            elif out[flat] == 0:
+                out[flat] = 1
 
 
 class SurfaceOccupancy:
@@ -178,8 +188,11 @@ class SurfaceOccupancy:
         """Number of kept surface samples."""
         return len(self.points)
 
-    def occupancy(self, T_world_lidar: NDArray[np.floating]) -> NDArray[np.uint16]:
-        """uint16 (X, Y, Z) grid in the LiDAR frame of the 4x4 pose: 0 empty, 1 inlier, 2 anomaly."""
+    def occupancy(self, T_world_lidar: NDArray[np.floating]) -> NDArray[np.uint8]:
+        """uint8 (X, Y, Z) grid in the LiDAR frame of the 4x4 pose: 0 empty, 1 inlier, 2 anomaly.
+
+        Releases the GIL while binning, so scans can be processed in a worker thread.
+        """
         pose = np.asarray(T_world_lidar, dtype=np.float64)
         grid = self.grid
         # Tiles whose centre lies within the grid's footprint grown by half a tile diagonal.
@@ -187,7 +200,7 @@ class SurfaceOccupancy:
         margin = _TILE * 0.75
         lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
         near = np.all((rel >= lo[:2] - margin) & (rel <= hi[:2] + margin), axis=1)
-        out = np.zeros(grid.dims, dtype=np.uint16)
+        out = np.zeros(grid.dims, dtype=np.uint8)
         if not near.any():
             return out
         _bin_points(
@@ -206,10 +219,44 @@ class SurfaceOccupancy:
 
 
 def occupancy_path(seq_dir: Path, frame: int) -> Path:
-    """``<seq>/ground_truth/occupancy/NNNNNN.label``."""
-    return Path(seq_dir) / GROUND_TRUTH_DIR / OCCUPANCY_DIR / f"{frame:06d}.label"
+    """``<seq>/ground_truth/occupancy/NNNNNN.npz``."""
+    return Path(seq_dir) / GROUND_TRUTH_DIR / OCCUPANCY_DIR / f"{frame:06d}.npz"
+
+
+def write_occupancy(
+    path: Path, occupancy: NDArray[np.integer], grid: VoxelGridSpec = SEMANTIC_KITTI_GRID
+) -> None:
+    """Write an (X, Y, Z) grid of 0/1/2 values as a compressed ``.npz`` (uint8 array ``occupancy``).
+
+    Atomic, and byte-identical for the same grid (numpy's zip members carry a fixed timestamp).
+    """
+    array = np.asarray(occupancy)
+    if array.shape != grid.dims:
+        raise FormatError(f"{path}: occupancy shape {array.shape}, expected {grid.dims}")
+    if array.size and (array.min() < 0 or array.max() > 2):
+        raise FormatError(f"{path}: occupancy values must be 0, 1 or 2")
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **{OCCUPANCY_KEY: np.ascontiguousarray(array, dtype=np.uint8)})
+    atomic.write_bytes(Path(path), buffer.getvalue())
+
+
+def read_occupancy(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint16]:
+    """Read an occupancy ``.npz`` written by :func:`write_occupancy` as uint16 (X, Y, Z)."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            if OCCUPANCY_KEY not in archive.files:
+                raise FormatError(f"{path}: no {OCCUPANCY_KEY!r} array (has {sorted(archive.files)})")
+            array = archive[OCCUPANCY_KEY]
+    except FileNotFoundError as err:
+        raise InputError(f"{path}: file not found") from err
+    except (zipfile.BadZipFile, OSError, ValueError) as err:
+        raise FormatError(f"{path}: not a ground-truth occupancy .npz ({err})") from err
+    if array.shape != grid.dims or array.dtype != np.uint8:
+        raise FormatError(f"{path}: occupancy is {array.dtype} {array.shape}, expected uint8 {grid.dims}")
+    return array.astype(np.uint16)
 
 
 def read_ground_truth_occupancy(seq_dir: Path, frame: int) -> NDArray[np.uint16]:
     """Ground-truth occupancy of scan ``frame``: uint16 (256, 256, 32), 0 empty, 1 inlier, 2 anomaly."""
-    return read_voxel_labels(occupancy_path(seq_dir, frame))
+    return read_occupancy(occupancy_path(seq_dir, frame))

@@ -10,7 +10,7 @@ Layout written by :func:`simulate_sequence` (see the README, ``occ-ingest simula
     OUT/<seq>/times.txt              seconds, 10 Hz from 0
     OUT/<seq>/port_a_cam_0/NNNNNN.png  raw (distorted) front-camera images, 1920 x 1208
     OUT/<seq>/camera_config/         the same camera configuration files
-    OUT/<seq>/ground_truth/occupancy/NNNNNN.label   uint16 (256, 256, 32) scene surface occupancy
+    OUT/<seq>/ground_truth/occupancy/NNNNNN.npz     uint8 (256, 256, 32) scene surface occupancy
     OUT/<seq>/ground_truth/poses_lidar.txt          T_k: LiDAR poses, world = scan 0
     OUT/<seq>/ground_truth/anomalies.json           the anomaly objects (shape, size, centre)
     OUT/<seq>/manifest.json
@@ -23,10 +23,13 @@ import os
 import shutil
 import tempfile
 import zlib
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,20 +39,22 @@ from occ_ingest.errors import ConfigError, InputError, OutputExistsError
 from occ_ingest.formats.poses import write_poses
 from occ_ingest.formats.scan import write_labels, write_scan
 from occ_ingest.formats.times import write_times
-from occ_ingest.formats.voxels import write_voxel_labels
 from occ_ingest.manifest import config_digest, read_manifest, write_manifest
 from occ_ingest.simulation import groundtruth
+from occ_ingest.simulation.camera import CameraRenderer, write_png
 from occ_ingest.simulation.lidar import LidarConfig, LidarSimulator
 from occ_ingest.simulation.mesh import CLASSES
 from occ_ingest.simulation.scene import build_scene
 from occ_ingest.simulation.street import make_street
 from occ_ingest.simulation.trajectory import speed_profile, vehicle_poses
 
-SIMULATOR_VERSION = 1
+SIMULATOR_VERSION = 2
 """Bumped whenever the simulated content changes (invalidates cached samples)."""
 CAMERA = "port_a_camera_0"
 IMAGE_DIR = "port_a_cam_0"
 CAMERA_CONFIG_DIR = "camera_config"
+_PENDING = 3
+"""Scans whose files may wait for the writer thread (bounds memory: ~7 MB per full-size image)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -198,29 +203,55 @@ def _simulate_into(
     )
     renderer = None
     if cfg.images:
-        from occ_ingest.simulation.camera import CameraRenderer
-
         renderer = CameraRenderer(lidar.raycaster, scene.mesh, stu_camera.camera, cfg.image_scale)
         T_lidar_cam = np.linalg.inv(np.asarray(stu_camera.T_cam_lidar, dtype=np.float64))
 
     stats: dict[str, list[int]] = {"points": [], "anomaly_points": [], "labelled_points": []}
-    for k in range(cfg.scans):
-        scan_rng = np.random.default_rng([cfg.seed, k])
-        scan = lidar.scan(T_world_lidar[k], scan_rng)
-        labels = scene.mesh.triangle_label[scan.triangle].astype(np.uint32)
-        far = np.linalg.norm(scan.points[:, :3].astype(np.float64), axis=1) > cfg.label_range
-        labels[far] = 0
-        write_scan(seq_dir / "velodyne" / f"{k:06d}.bin", scan.points)
+
+    def finish(k: int, points: NDArray[np.float32], labels: NDArray[np.uint32], small_rgb: Any) -> None:
+        """Per-scan work that needs no ray casting (runs in the writer thread, mostly without the GIL)."""
+        write_scan(seq_dir / "velodyne" / f"{k:06d}.bin", points)
         write_labels(seq_dir / "labels" / f"{k:06d}.label", labels)
-        stats["points"].append(len(labels))
-        stats["anomaly_points"].append(int(np.count_nonzero(labels == 2)))
-        stats["labelled_points"].append(int(np.count_nonzero(labels)))
         if occupancy is not None:
-            write_voxel_labels(groundtruth.occupancy_path(seq_dir, k), occupancy.occupancy(T_world_lidar[k]))
+            groundtruth.write_occupancy(
+                groundtruth.occupancy_path(seq_dir, k), occupancy.occupancy(T_world_lidar[k])
+            )
         if renderer is not None:
-            renderer.write(seq_dir / IMAGE_DIR / f"{k:06d}.png", T_world_lidar[k] @ T_lidar_cam)
-        if progress is not None:
-            progress(k + 1, cfg.scans)
+            write_png(seq_dir / IMAGE_DIR / f"{k:06d}.png", renderer.upscale(small_rgb))
+
+    # The main thread ray casts (open3d uses every core) while one writer thread bins the ground
+    # truth and encodes/writes the files of the previous scans; at most _PENDING scans wait.
+    pending: deque[Future[None]] = deque()
+    done = 0
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="occ-simulate") as writer:
+        try:
+            for k in range(cfg.scans):
+                scan_rng = np.random.default_rng([cfg.seed, k])
+                scan = lidar.scan(T_world_lidar[k], scan_rng)
+                labels = scene.mesh.triangle_label[scan.triangle].astype(np.uint32)
+                far = np.linalg.norm(scan.points[:, :3].astype(np.float64), axis=1) > cfg.label_range
+                labels[far] = 0
+                stats["points"].append(len(labels))
+                stats["anomaly_points"].append(int(np.count_nonzero(labels == 2)))
+                stats["labelled_points"].append(int(np.count_nonzero(labels)))
+                small_rgb = None
+                if renderer is not None:
+                    small_rgb, _ = renderer.render_small(T_world_lidar[k] @ T_lidar_cam)
+                pending.append(writer.submit(finish, k, scan.points, labels, small_rgb))
+                while pending and (len(pending) > _PENDING or pending[0].done()):
+                    pending.popleft().result()
+                    done += 1
+                    if progress is not None:
+                        progress(done, cfg.scans)
+            while pending:
+                pending.popleft().result()
+                done += 1
+                if progress is not None:
+                    progress(done, cfg.scans)
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            raise
 
     write_calib(seq_dir / "calib.txt", kitti_calib)
     write_poses(seq_dir / "poses.txt", kitti_camera_poses(poses_lidar, kitti_calib.T_cam_lidar))
@@ -253,8 +284,9 @@ def _simulate_into(
             "labels": "uint32: 0 unlabeled (beyond label_range), 1 inlier, 2 anomaly",
             "poses.txt": "KITTI camera convention P_k = Tr T_k Tr^-1 with Tr of calib.txt",
             "ground_truth/poses_lidar.txt": "T_k = T_lidar0_lidark, world = scan 0",
-            "ground_truth/occupancy": "uint16 (256,256,32) SemanticKITTI grid in each scan's LiDAR frame: "
-            "0 empty, 1 inlier surface, 2 anomaly surface (anomaly wins)",
+            "ground_truth/occupancy": "NNNNNN.npz (np.savez_compressed), array 'occupancy': uint8 "
+            "(256,256,32) SemanticKITTI grid in each scan's LiDAR frame: 0 empty, 1 inlier surface, "
+            "2 anomaly surface (anomaly wins)",
             "sensor_height_m": float(T_base_lidar[2, 3]),
         },
         scene={
