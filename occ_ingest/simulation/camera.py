@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from occ_ingest import atomic
 from occ_ingest.errors import DependencyError, FormatError
+from occ_ingest.simulation.lidar import rotate
 from occ_ingest.simulation.mesh import CLASS_COLORS, SceneMesh
 from occ_ingest.simulation.raycast import Raycaster
 
@@ -88,7 +89,7 @@ class CameraRenderer:
     ) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
         """RGB (h, w, 3) uint8 and depth along the ray (h, w) float32 (inf = sky) at the cast resolution."""
         pose = np.asarray(T_world_cam, dtype=np.float64)
-        dirs = self.rays_cam @ pose[:3, :3].T.astype(np.float32)
+        dirs = rotate(self.rays_cam, pose[:3, :3])
         hits = self.raycaster.cast(pose[:3, 3], dirs)
         w, h = self.small
         rgb = np.empty((len(dirs), 3), dtype=np.float32)

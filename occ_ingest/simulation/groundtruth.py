@@ -95,29 +95,28 @@ def _bin_points(
     labels: NDArray[np.uint8],
     starts: NDArray[np.int64],
     ends: NDArray[np.int64],
-    rot: NDArray[np.float64],
-    origin: NDArray[np.float64],
-    lo: NDArray[np.float64],
-    voxel: float,
+    scale: NDArray[np.float64],
+    offset: NDArray[np.float64],
     dims: NDArray[np.int64],
     out: NDArray[np.uint8],
 ) -> None:  # pragma: no cover - compiled
-    ny, nz = dims[1], dims[2]
+    """Voxel index i_c = floor(sum_j scale[c, j] * p_j - offset[c]) of each point; mark occupied."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    a00, a01, a02 = scale[0, 0], scale[0, 1], scale[0, 2]
+    a10, a11, a12 = scale[1, 0], scale[1, 1], scale[1, 2]
+    a20, a21, a22 = scale[2, 0], scale[2, 1], scale[2, 2]
+    b0, b1, b2 = offset[0], offset[1], offset[2]
     for r in range(starts.shape[0]):
         for k in range(starts[r], ends[r]):
-            dx = points[k, 0] - origin[0]
-            dy = points[k, 1] - origin[1]
-            dz = points[k, 2] - origin[2]
-            ix = int(np.floor((rot[0, 0] * dx + rot[1, 0] * dy + rot[2, 0] * dz - lo[0]) / voxel))
-            if ix < 0 or ix >= dims[0]:
+            x = np.float64(points[k, 0])
+            y = np.float64(points[k, 1])
+            z = np.float64(points[k, 2])
+            fx = np.floor(a00 * x + a01 * y + a02 * z - b0)
+            fy = np.floor(a10 * x + a11 * y + a12 * z - b1)
+            fz = np.floor(a20 * x + a21 * y + a22 * z - b2)
+            if fx < 0 or fx >= nx or fy < 0 or fy >= ny or fz < 0 or fz >= nz:
                 continue
-            iy = int(np.floor((rot[0, 1] * dx + rot[1, 1] * dy + rot[2, 1] * dz - lo[1]) / voxel))
-            if iy < 0 or iy >= ny:
-                continue
-            iz = int(np.floor((rot[0, 2] * dx + rot[1, 2] * dy + rot[2, 2] * dz - lo[2]) / voxel))
-            if iz < 0 or iz >= nz:
-                continue
-            flat = (ix * ny + iy) * nz + iz
+            flat = (int(fx) * ny + int(fy)) * nz + int(fz)
             if labels[k] == 2:
                 out[flat] = 2
             elif out[flat] == 0:
@@ -203,15 +202,16 @@ class SurfaceOccupancy:
         out = np.zeros(grid.dims, dtype=np.uint8)
         if not near.any():
             return out
+        # Grid coordinates (in voxels) of a world point p: R^T (p - t) / voxel - lo / voxel.
+        scale = pose[:3, :3].T / float(grid.voxel_size)
+        offset = scale @ pose[:3, 3] + lo / float(grid.voxel_size)
         _bin_points(
             self.points,
             self.labels,
             self._starts[near],
             self._ends[near],
-            pose[:3, :3],
-            pose[:3, 3],
-            lo.astype(np.float64),
-            float(grid.voxel_size),
+            np.ascontiguousarray(scale),
+            offset.astype(np.float64),
             np.asarray(grid.dims, dtype=np.int64),
             out.reshape(-1),
         )

@@ -99,6 +99,15 @@ class Scan:
     pixel: NDArray[np.int32]
 
 
+def rotate(vectors: NDArray[np.floating], rotation: NDArray[np.floating]) -> NDArray[np.float32]:
+    """Rotate (N, 3) vectors by a 3x3 matrix: float32 (N, 3) = vectors @ rotation.T.
+
+    An einsum, not a BLAS matmul: OpenBLAS would spread this over its threads, whose busy-waiting
+    then competes with the ray caster's threads for the cores.
+    """
+    return np.einsum("ij,kj->ik", np.asarray(vectors, np.float32), np.asarray(rotation, np.float32))
+
+
 class LidarSimulator:
     """Casts the OS-1-128 pattern into a scene from given sensor poses."""
 
@@ -106,37 +115,38 @@ class LidarSimulator:
         self.config = config or LidarConfig()
         self.mesh = mesh
         self.raycaster = Raycaster(mesh)
-        self.directions = beam_directions(self.config.columns).reshape(-1, 3)
+        self.directions = beam_directions(self.config.columns).reshape(-1, 3).astype(np.float32)
 
     def scan(self, T_world_sensor: NDArray[np.floating], rng: np.random.Generator) -> Scan:
         """Simulate one revolution from the 4x4 sensor pose; noise and dropouts drawn from ``rng``."""
         cfg = self.config
         pose = np.asarray(T_world_sensor, dtype=np.float64)
-        dirs_world = self.directions @ pose[:3, :3].T
+        dirs_world = rotate(self.directions, pose[:3, :3])
         hits = self.raycaster.cast(pose[:3, 3], dirs_world)
         n = len(hits.t)
         # Draw every random number for every ray, so the stream does not depend on the hits.
-        noise = rng.standard_normal(n)
-        keep_draw = rng.random(n)
-        refl_noise = rng.standard_normal(n)
-        hit = hits.triangle >= 0
-        t = np.where(hit, hits.t, 0.0).astype(np.float64)
-        tri = np.where(hit, hits.triangle, 0)
-        albedo = self.mesh.triangle_reflectivity[tri].astype(np.float64)
-        cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal.astype(np.float64), dirs_world))
+        noise = rng.standard_normal(n, dtype=np.float32)
+        keep_draw = rng.random(n, dtype=np.float32)
+        refl_noise = rng.standard_normal(n, dtype=np.float32)
+        index = np.flatnonzero(hits.triangle >= 0)
+        t = hits.t[index]
+        tri = hits.triangle[index]
+        albedo = self.mesh.triangle_reflectivity[tri]
+        cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal[index], dirs_world[index]))
         # Return strength relative to the detection threshold (1.0); fades over [0.7, 1.3].
-        strength = albedo * (0.3 + 0.7 * cos_inc) * (cfg.detection_range / np.maximum(t, 1e-3)) ** 2
+        strength = albedo * (0.3 + 0.7 * cos_inc) * np.square(cfg.detection_range / np.maximum(t, 1e-3))
         p_detect = np.clip((strength - 0.7) / 0.6, 0.0, 1.0) * (1.0 - cfg.dropout)
-        sigma = cfg.range_noise[0] + (cfg.range_noise[1] - cfg.range_noise[0]) * np.minimum(
-            t / cfg.max_range, 1.0
+        slope = (cfg.range_noise[1] - cfg.range_noise[0]) / cfg.max_range
+        sigma = cfg.range_noise[0] + np.minimum(
+            t * np.float32(slope), cfg.range_noise[1] - cfg.range_noise[0]
         )
-        r = t + sigma * noise
-        valid = hit & (keep_draw < p_detect) & (r >= cfg.min_range) & (r <= cfg.max_range)
-        index = np.flatnonzero(valid)
-        xyz = self.directions[index] * r[index, None]
-        intensity = np.clip(
-            albedo[index] * (0.55 + 0.45 * cos_inc[index]) * (1.0 + 0.05 * refl_noise[index]), 0, 1
+        r = t + sigma * noise[index]
+        valid = (keep_draw[index] < p_detect) & (r >= cfg.min_range) & (r <= cfg.max_range)
+        kept = index[valid]
+        points = np.empty((len(kept), 4), dtype=np.float32)
+        points[:, :3] = self.directions[kept] * r[valid, None]
+        points[:, 3] = np.clip(
+            albedo[valid] * (0.55 + 0.45 * cos_inc[valid]) * (1.0 + 0.05 * refl_noise[kept]), 0, 1
         )
-        points = np.concatenate([xyz, intensity[:, None]], axis=1).astype(np.float32)
-        rows, cols = np.divmod(index, cfg.columns)
-        return Scan(points=points, triangle=tri[index], pixel=np.stack([rows, cols], 1).astype(np.int32))
+        rows, cols = np.divmod(kept, cfg.columns)
+        return Scan(points=points, triangle=tri[valid], pixel=np.stack([rows, cols], 1).astype(np.int32))
