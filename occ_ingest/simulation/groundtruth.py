@@ -236,7 +236,7 @@ def write_occupancy(
     if array.size and (array.min() < 0 or array.max() > 2):
         raise FormatError(f"{path}: occupancy values must be 0, 1 or 2")
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **{OCCUPANCY_KEY: np.ascontiguousarray(array, dtype=np.uint8)})
+    np.savez_compressed(buffer, occupancy=np.ascontiguousarray(array, dtype=np.uint8))
     atomic.write_bytes(Path(path), buffer.getvalue())
 
 

@@ -29,7 +29,6 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,7 +41,7 @@ from occ_ingest.formats.times import write_times
 from occ_ingest.manifest import config_digest, read_manifest, write_manifest
 from occ_ingest.simulation import groundtruth
 from occ_ingest.simulation.camera import CameraRenderer, write_png
-from occ_ingest.simulation.lidar import LidarConfig, LidarSimulator
+from occ_ingest.simulation.lidar import LidarConfig, LidarSimulator, Scan
 from occ_ingest.simulation.mesh import CLASSES
 from occ_ingest.simulation.scene import build_scene
 from occ_ingest.simulation.street import make_street
@@ -196,62 +195,60 @@ def _simulate_into(
     T_world_lidar = vehicle_poses(street, s) @ T_base_lidar
     poses_lidar = np.linalg.inv(T_world_lidar[0]) @ T_world_lidar
     lidar = LidarSimulator(scene.mesh, cfg.lidar)
-    occupancy = (
-        groundtruth.SurfaceOccupancy(scene.mesh, T_world_lidar, spacing=cfg.gt_spacing)
-        if cfg.ground_truth
-        else None
-    )
     renderer = None
+    T_lidar_cam = np.linalg.inv(np.asarray(stu_camera.T_cam_lidar, dtype=np.float64))
     if cfg.images:
         renderer = CameraRenderer(lidar.raycaster, scene.mesh, stu_camera.camera, cfg.image_scale)
-        T_lidar_cam = np.linalg.inv(np.asarray(stu_camera.T_cam_lidar, dtype=np.float64))
+    label_of_triangle = scene.mesh.triangle_label.astype(np.uint32)
 
-    stats: dict[str, list[int]] = {"points": [], "anomaly_points": [], "labelled_points": []}
+    def finish(k: int, scan: Scan, small_rgb: NDArray[np.uint8] | None) -> tuple[int, int, int]:
+        """Labels, ground truth and files of scan k (writer thread; mostly runs without the GIL).
 
-    def finish(k: int, points: NDArray[np.float32], labels: NDArray[np.uint32], small_rgb: Any) -> None:
-        """Per-scan work that needs no ray casting (runs in the writer thread, mostly without the GIL)."""
-        write_scan(seq_dir / "velodyne" / f"{k:06d}.bin", points)
+        Returns the (points, anomaly points, labelled points) counts.
+        """
+        labels = label_of_triangle[scan.triangle]
+        labels[np.linalg.norm(scan.points[:, :3].astype(np.float64), axis=1) > cfg.label_range] = 0
+        write_scan(seq_dir / "velodyne" / f"{k:06d}.bin", scan.points)
         write_labels(seq_dir / "labels" / f"{k:06d}.label", labels)
         if occupancy is not None:
-            groundtruth.write_occupancy(
-                groundtruth.occupancy_path(seq_dir, k), occupancy.occupancy(T_world_lidar[k])
-            )
-        if renderer is not None:
+            grid = occupancy.result().occupancy(T_world_lidar[k])
+            groundtruth.write_occupancy(groundtruth.occupancy_path(seq_dir, k), grid)
+        if renderer is not None and small_rgb is not None:
             write_png(seq_dir / IMAGE_DIR / f"{k:06d}.png", renderer.upscale(small_rgb))
+        return len(labels), int(np.count_nonzero(labels == 2)), int(np.count_nonzero(labels))
 
-    # The main thread ray casts (open3d uses every core) while one writer thread bins the ground
-    # truth and encodes/writes the files of the previous scans; at most _PENDING scans wait.
-    pending: deque[Future[None]] = deque()
-    done = 0
+    # The main thread ray casts (open3d uses every core); one writer thread first samples the
+    # ground-truth surfaces, then labels, bins and encodes/writes the files of each scan in turn.
+    # At most _PENDING scans wait for it (bounds memory).
+    counts: list[tuple[int, int, int]] = []
+    pending: deque[Future[tuple[int, int, int]]] = deque()
+
+    def collect(block: bool) -> None:
+        while pending and (block or len(pending) > _PENDING or pending[0].done()):
+            counts.append(pending.popleft().result())
+            if progress is not None:
+                progress(len(counts), cfg.scans)
+
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="occ-simulate") as writer:
+        occupancy = (
+            writer.submit(groundtruth.SurfaceOccupancy, scene.mesh, T_world_lidar, spacing=cfg.gt_spacing)
+            if cfg.ground_truth
+            else None
+        )
         try:
             for k in range(cfg.scans):
-                scan_rng = np.random.default_rng([cfg.seed, k])
-                scan = lidar.scan(T_world_lidar[k], scan_rng)
-                labels = scene.mesh.triangle_label[scan.triangle].astype(np.uint32)
-                far = np.linalg.norm(scan.points[:, :3].astype(np.float64), axis=1) > cfg.label_range
-                labels[far] = 0
-                stats["points"].append(len(labels))
-                stats["anomaly_points"].append(int(np.count_nonzero(labels == 2)))
-                stats["labelled_points"].append(int(np.count_nonzero(labels)))
+                scan = lidar.scan(T_world_lidar[k], np.random.default_rng([cfg.seed, k]))
                 small_rgb = None
                 if renderer is not None:
                     small_rgb, _ = renderer.render_small(T_world_lidar[k] @ T_lidar_cam)
-                pending.append(writer.submit(finish, k, scan.points, labels, small_rgb))
-                while pending and (len(pending) > _PENDING or pending[0].done()):
-                    pending.popleft().result()
-                    done += 1
-                    if progress is not None:
-                        progress(done, cfg.scans)
-            while pending:
-                pending.popleft().result()
-                done += 1
-                if progress is not None:
-                    progress(done, cfg.scans)
+                pending.append(writer.submit(finish, k, scan, small_rgb))
+                collect(block=False)
+            collect(block=True)
         except BaseException:
             for future in pending:
                 future.cancel()
             raise
+    stats = np.asarray(counts, dtype=np.int64).reshape(-1, 3)
 
     write_calib(seq_dir / "calib.txt", kitti_calib)
     write_poses(seq_dir / "poses.txt", kitti_camera_poses(poses_lidar, kitti_calib.T_cam_lidar))
@@ -297,9 +294,9 @@ def _simulate_into(
             "speed_mps": [float(speeds.min()), float(speeds.max())],
         },
         stats={
-            "points_per_scan_mean": float(np.mean(stats["points"])),
-            "anomaly_points_total": int(np.sum(stats["anomaly_points"])),
-            "labelled_fraction": float(np.sum(stats["labelled_points"]) / max(1, np.sum(stats["points"]))),
+            "points_per_scan_mean": float(np.mean(stats[:, 0])),
+            "anomaly_points_total": int(np.sum(stats[:, 1])),
+            "labelled_fraction": float(np.sum(stats[:, 2])) / max(1, int(np.sum(stats[:, 0]))),
         },
     )
 
