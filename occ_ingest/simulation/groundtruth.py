@@ -60,12 +60,14 @@ def _lattice(
     return count
 
 
-def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+def sample_surface(
+    mesh: SceneMesh, spacing: float = 0.07, *, copy: bool = True
+) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """Lattice samples of every triangle: points (N, 3) float32 (world) and their labels (N,) uint8.
 
     Each triangle is sampled as v0 + a*e1 + b*e2 (a + b <= 1) with steps of at most ``spacing``
     along both edges from v0, the vertex opposite the longest edge (so the lattice cells are not
-    slivers). Deterministic.
+    slivers). Deterministic. ``copy=False`` returns the points as a view of a larger buffer.
     """
     verts = mesh.vertices.astype(np.float64)
     tris = verts[mesh.triangles.astype(np.int64)]  # (T, 3, 3)
@@ -86,7 +88,8 @@ def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.f
     out = np.empty((capacity, 3), dtype=np.float32)
     owner = np.empty(capacity, dtype=np.int64)
     count = _lattice(tris, n1, n2, out, owner)
-    return out[:count].copy(), mesh.triangle_label[owner[:count]]
+    points = out[:count].copy() if copy else out[:count]
+    return points, mesh.triangle_label[owner[:count]]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -123,6 +126,20 @@ def _bin_points(
                 out[flat] = 1
 
 
+def _near_tiles(
+    centres: NDArray[np.float64], pose: NDArray[np.float64], grid: VoxelGridSpec
+) -> NDArray[np.bool_]:
+    """(K,) True for the tiles (world xy centres (K, 2)) whose samples can fall in the pose's grid.
+
+    A tile is near when its centre lies within the grid's xy footprint grown by 3/4 of a tile
+    (more than half the tile diagonal), in the pose's frame.
+    """
+    rel = np.einsum("ki,ij->kj", centres - pose[:2, 3], pose[:2, :2])
+    margin = _TILE * 0.75
+    lo, hi = np.asarray(grid.min_corner)[:2], np.asarray(grid.max_corner)[:2]
+    return np.all((rel >= lo - margin) & (rel <= hi + margin), axis=1)
+
+
 class SurfaceOccupancy:
     """Surface samples of a scene near a trajectory, tiled in world xy, for fast per-scan grids."""
 
@@ -147,15 +164,43 @@ class SurfaceOccupancy:
             mesh.vertices.astype(np.float64), mesh.triangles.astype(np.int64), max_edge=2.0, return_index=True
         )
         tri = verts[faces]
+        centre = tri.mean(axis=1)
         lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
         reach = float(np.hypot(max(abs(lo[0]), abs(hi[0])), max(abs(lo[1]), abs(hi[1])))) + 2.0
-        dist, nearest = cKDTree(poses[:, :2, 3]).query(tri.mean(axis=1)[:, :2])
+        dist, nearest = cKDTree(poses[:, :2, 3]).query(centre[:, :2])
         z_sensor = poses[nearest, 2, 3]
         keep = (
             (dist <= reach)
             & (tri[:, :, 2].min(axis=1) <= z_sensor + hi[2] + 1.5)
             & (tri[:, :, 2].max(axis=1) >= z_sensor + lo[2] - 1.5)
         )
+        # Tiles that some scan's grid reaches (the same test as in occupancy()); triangles are kept
+        # when their centroid's tile or a neighbour is such a tile (samples lie within 1.2 m of the
+        # centroid: edges <= 2 m), and afterwards only the samples in those tiles.
+        tile_of = np.floor(centre[:, :2] / _TILE).astype(np.int64)
+        if keep.any():
+            t_lo = tile_of[keep].min(axis=0) - 1
+            shape = tuple(int(v) for v in tile_of[keep].max(axis=0) - t_lo + 2)
+        else:
+            t_lo, shape = np.zeros(2, np.int64), (1, 1)
+        cells = np.stack(np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"), -1)
+        centres = (cells.reshape(-1, 2) + t_lo + 0.5) * _TILE
+        active = np.zeros(len(centres), dtype=bool)
+        for pose in poses:
+            active |= _near_tiles(centres, pose, grid)
+        active = active.reshape(shape)
+        grown = active.copy()
+        for axis in (0, 1):
+            shifted = grown.copy()
+            if axis == 0:
+                shifted[1:] |= grown[:-1]
+                shifted[:-1] |= grown[1:]
+            else:
+                shifted[:, 1:] |= grown[:, :-1]
+                shifted[:, :-1] |= grown[:, 1:]
+            grown = shifted
+        local = np.clip(tile_of - t_lo, 0, np.asarray(shape) - 1)
+        keep &= grown[local[:, 0], local[:, 1]]
         sub = SceneMesh(
             vertices=verts.astype(np.float32),
             triangles=faces[keep].astype(np.uint32),
@@ -163,13 +208,13 @@ class SurfaceOccupancy:
             triangle_label=mesh.triangle_label[source[keep]],
             triangle_reflectivity=mesh.triangle_reflectivity[source[keep]],
         )
-        points, labels = sample_surface(sub, spacing)
-        tiles = np.floor(points[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32)
-        self._t0 = tiles.min(axis=0) if len(tiles) else np.zeros(2, np.int32)
-        tiles -= self._t0
-        self._ny = int(tiles[:, 1].max()) + 1 if len(tiles) else 1
-        key = tiles[:, 0] * self._ny + tiles[:, 1]
-        n_tiles = int(key.max()) + 1 if len(key) else 0
+        points, labels = sample_surface(sub, spacing, copy=False)
+        tiles = np.floor(points[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32) - t_lo.astype(np.int32)
+        np.clip(tiles, 0, np.asarray(shape, dtype=np.int32) - 1, out=tiles)
+        key = tiles[:, 0] * np.int32(shape[1]) + tiles[:, 1]
+        in_active = active.reshape(-1)[key]
+        points, labels, key = points[in_active], labels[in_active], key[in_active]
+        n_tiles = shape[0] * shape[1]
         # Stable radix sort when the keys fit 16 bits (the usual case), else a stable merge sort.
         order = np.argsort(key.astype(np.uint16) if n_tiles <= 0xFFFF else key, kind="stable")
         self.points = points[order]
@@ -179,8 +224,8 @@ class SurfaceOccupancy:
         ends = np.cumsum(counts)
         self._starts = (ends - counts)[occupied].astype(np.int64)
         self._ends = ends[occupied].astype(np.int64)
-        tx, ty = np.divmod(occupied, self._ny)
-        self._tile_centres = (np.stack([tx, ty], 1) + self._t0 + 0.5) * _TILE
+        tx, ty = np.divmod(occupied, shape[1])
+        self._tile_centres = (np.stack([tx, ty], 1) + t_lo + 0.5) * _TILE
 
     @property
     def num_samples(self) -> int:
@@ -194,11 +239,8 @@ class SurfaceOccupancy:
         """
         pose = np.asarray(T_world_lidar, dtype=np.float64)
         grid = self.grid
-        # Tiles whose centre lies within the grid's footprint grown by half a tile diagonal.
-        rel = (self._tile_centres - pose[:2, 3]) @ pose[:2, :2]
-        margin = _TILE * 0.75
-        lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
-        near = np.all((rel >= lo[:2] - margin) & (rel <= hi[:2] + margin), axis=1)
+        near = _near_tiles(self._tile_centres, pose, grid)
+        lo = np.asarray(grid.min_corner, dtype=np.float64)
         out = np.zeros(grid.dims, dtype=np.uint8)
         if not near.any():
             return out
