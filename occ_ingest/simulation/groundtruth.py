@@ -188,17 +188,12 @@ class SurfaceOccupancy:
         active = np.zeros(len(centres), dtype=bool)
         for pose in poses:
             active |= _near_tiles(centres, pose, grid)
-        active = active.reshape(shape)
-        grown = active.copy()
-        for axis in (0, 1):
-            shifted = grown.copy()
-            if axis == 0:
-                shifted[1:] |= grown[:-1]
-                shifted[:-1] |= grown[1:]
-            else:
-                shifted[:, 1:] |= grown[:, :-1]
-                shifted[:, :-1] |= grown[:, 1:]
-            grown = shifted
+        rows = active.reshape(shape).copy()  # grown by one tile along x, then along y
+        rows[1:] |= active.reshape(shape)[:-1]
+        rows[:-1] |= active.reshape(shape)[1:]
+        grown = rows.copy()
+        grown[:, 1:] |= rows[:, :-1]
+        grown[:, :-1] |= rows[:, 1:]
         local = np.clip(tile_of - t_lo, 0, np.asarray(shape) - 1)
         keep &= grown[local[:, 0], local[:, 1]]
         sub = SceneMesh(
@@ -212,7 +207,7 @@ class SurfaceOccupancy:
         tiles = np.floor(points[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32) - t_lo.astype(np.int32)
         np.clip(tiles, 0, np.asarray(shape, dtype=np.int32) - 1, out=tiles)
         key = tiles[:, 0] * np.int32(shape[1]) + tiles[:, 1]
-        in_active = active.reshape(-1)[key]
+        in_active = active[key]
         points, labels, key = points[in_active], labels[in_active], key[in_active]
         n_tiles = shape[0] * shape[1]
         # Stable radix sort when the keys fit 16 bits (the usual case), else a stable merge sort.

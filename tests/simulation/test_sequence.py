@@ -92,6 +92,9 @@ def test_ground_truth_occupancy_and_poses(short_sequence: Path) -> None:
     np.testing.assert_allclose(recovered, lidar_poses, atol=1e-6)
     steps = np.linalg.norm(np.diff(lidar_poses[:, :3, 3], axis=0), axis=1)
     assert np.all((steps >= 0.5 - 1e-6) & (steps <= 1.5 + 1e-6))  # 5-15 m/s at 10 Hz
+    files = sorted((short_sequence / "ground_truth/occupancy").iterdir())
+    assert [f.name for f in files] == [f"{k:06d}.npz" for k in range(SHORT.scans)]  # nothing else
+    assert all(f.stat().st_size < 200_000 for f in files)  # compressed (4 MB as a uint16 .label)
     for k in (0, SHORT.scans - 1):
         occupancy = read_ground_truth_occupancy(short_sequence, k)
         assert occupancy.shape == (256, 256, 32) and occupancy.dtype == np.uint16
