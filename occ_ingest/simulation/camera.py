@@ -4,8 +4,10 @@ Each pixel's viewing ray comes from the STU camera's own intrinsics and distorti
 equidistant, via ``calib.camera.CameraModel``), so the raw image has the real lens distortion and
 lines up with the LiDAR through the real extrinsics. Shading: a flat colour per scene class
 (``mesh.CLASSES``) times a Lambertian term of the view ray, faded into the sky colour with depth.
-For speed the rays are cast at ``scale`` of the full resolution and the image is upscaled
-(nearest neighbour) to width x height.
+For speed the per-pixel ray table is computed once per sequence (OpenCV undistortion), the rays
+are cast with open3d (all cores) at ``scale`` of the full resolution, the image is upscaled (nearest
+neighbour) to width x height, and the PNG is written with zlib level 1 and the "up" row filter
+(3x faster than OpenCV's adaptive filters on such images, same size).
 """
 
 from __future__ import annotations
