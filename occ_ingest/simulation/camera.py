@@ -99,7 +99,7 @@ class CameraRenderer:
         index = np.flatnonzero(hits.triangle >= 0)
         if len(index):
             t = hits.t[index]
-            lambert = np.abs(np.einsum("ij,ij->i", hits.normal[index], dirs[index]))
+            lambert = np.abs(np.einsum("ij,ij->i", hits.normal, dirs))[index]
             fog = np.exp(t * np.float32(-1.0 / 250.0))
             colour = self._colours[self.mesh.triangle_class[hits.triangle[index]]]
             # colour * shade * fog + sky * (1 - fog), shade = 0.35 + 0.65 lambert.

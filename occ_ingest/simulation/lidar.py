@@ -132,7 +132,7 @@ class LidarSimulator:
         t = hits.t[index]
         tri = hits.triangle[index]
         albedo = self.mesh.triangle_reflectivity[tri]
-        cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal[index], dirs_world[index]))
+        cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal, dirs_world))[index]
         # Return strength relative to the detection threshold (1.0); fades over [0.7, 1.3].
         strength = albedo * (0.3 + 0.7 * cos_inc) * np.square(cfg.detection_range / np.maximum(t, 1e-3))
         p_detect = np.clip((strength - 0.7) / 0.6, 0.0, 1.0) * (1.0 - cfg.dropout)

@@ -38,14 +38,11 @@ class Raycaster:
 
     def cast(self, origins: NDArray[np.floating], directions: NDArray[np.floating]) -> Hits:
         """Cast rays (N, 3) origins + unit directions; returns the first hit of each."""
-        rays = np.concatenate(
-            [
-                np.broadcast_to(np.asarray(origins, dtype=np.float32), np.shape(directions)),
-                np.asarray(directions, dtype=np.float32),
-            ],
-            axis=-1,
-        ).reshape(-1, 6)
-        tensor = self._o3d.core.Tensor(np.ascontiguousarray(rays))  # type: ignore[call-overload]
+        dirs = np.asarray(directions, dtype=np.float32).reshape(-1, 3)
+        rays = np.empty((len(dirs), 6), dtype=np.float32)
+        rays[:, :3] = np.asarray(origins, dtype=np.float32).reshape(-1, 3)
+        rays[:, 3:] = dirs
+        tensor = self._o3d.core.Tensor.from_numpy(rays)  # shares the buffer
         result = self._scene.cast_rays(tensor)
         t = result["t_hit"].numpy()
         triangle = result["primitive_ids"].numpy().astype(np.int64)
