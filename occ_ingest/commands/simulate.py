@@ -23,7 +23,7 @@ def simulate(
     Writes the STU layout (velodyne/, labels/ with 0 unlabeled, 1 inlier, 2 anomaly, poses.txt,
     calib.txt, times.txt, port_a_cam_0/ raw front-camera images, camera_config/) and, in
     OUT/<seq>/ground_truth/, the scene's surface occupancy per scan in the SemanticKITTI grid
-    (occupancy/NNNNNN.label), the LiDAR poses (poses_lidar.txt) and the anomaly list.
+    (occupancy/NNNNNN.npz, compressed uint8), the LiDAR poses (poses_lidar.txt) and the anomaly list.
     """
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
