@@ -31,6 +31,7 @@ OCCUPANCY_DIR = "occupancy"
 OCCUPANCY_KEY = "occupancy"
 POSES_LIDAR = "poses_lidar.txt"
 _TILE = 4.0
+_CHUNK_TRIANGLES = 20000
 
 
 @numba.njit(cache=True)
@@ -39,7 +40,7 @@ def _lattice(
     n1: NDArray[np.int64],
     n2: NDArray[np.int64],
     out: NDArray[np.float32],
-    owner: NDArray[np.int64],
+    owner: NDArray[np.int32],
 ) -> int:  # pragma: no cover - compiled
     count = 0
     for t in range(tris.shape[0]):
@@ -86,7 +87,7 @@ def sample_surface(
     n2 = np.maximum(1, np.ceil(np.linalg.norm(tris[:, 2] - tris[:, 0], axis=1) / spacing)).astype(np.int64)
     capacity = int(np.sum((n1 + 1) * (n2 + 1)))
     out = np.empty((capacity, 3), dtype=np.float32)
-    owner = np.empty(capacity, dtype=np.int64)
+    owner = np.empty(capacity, dtype=np.int32)
     count = _lattice(tris, n1, n2, out, owner)
     points = out[:count].copy() if copy else out[:count]
     return points, mesh.triangle_label[owner[:count]]
@@ -196,19 +197,32 @@ class SurfaceOccupancy:
         grown[:, :-1] |= rows[:, 1:]
         local = np.clip(tile_of - t_lo, 0, np.asarray(shape) - 1)
         keep &= grown[local[:, 0], local[:, 1]]
-        sub = SceneMesh(
-            vertices=verts.astype(np.float32),
-            triangles=faces[keep].astype(np.uint32),
-            triangle_class=mesh.triangle_class[source[keep]],
-            triangle_label=mesh.triangle_label[source[keep]],
-            triangle_reflectivity=mesh.triangle_reflectivity[source[keep]],
-        )
-        points, labels = sample_surface(sub, spacing, copy=False)
-        tiles = np.floor(points[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32) - t_lo.astype(np.int32)
-        np.clip(tiles, 0, np.asarray(shape, dtype=np.int32) - 1, out=tiles)
-        key = tiles[:, 0] * np.int32(shape[1]) + tiles[:, 1]
-        in_active = active[key]
-        points, labels, key = points[in_active], labels[in_active], key[in_active]
+        # Sampled in chunks of triangles, each cut to the active tiles at once (bounds the memory).
+        vertices = verts.astype(np.float32)
+        kept = np.flatnonzero(keep)
+        chunks: list[tuple[NDArray[np.float32], NDArray[np.uint8], NDArray[np.int32]]] = []
+        for first in range(0, len(kept), _CHUNK_TRIANGLES):
+            part = kept[first : first + _CHUNK_TRIANGLES]
+            sub = SceneMesh(
+                vertices=vertices,
+                triangles=faces[part].astype(np.uint32),
+                triangle_class=mesh.triangle_class[source[part]],
+                triangle_label=mesh.triangle_label[source[part]],
+                triangle_reflectivity=mesh.triangle_reflectivity[source[part]],
+            )
+            pts, lab = sample_surface(sub, spacing, copy=False)
+            tiles = np.floor(pts[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32) - t_lo.astype(np.int32)
+            np.clip(tiles, 0, np.asarray(shape, dtype=np.int32) - 1, out=tiles)
+            key = tiles[:, 0] * np.int32(shape[1]) + tiles[:, 1]
+            inside = active[key]
+            chunks.append((pts[inside], lab[inside], key[inside]))
+        if chunks:
+            points = np.concatenate([c[0] for c in chunks])
+            labels = np.concatenate([c[1] for c in chunks])
+            key = np.concatenate([c[2] for c in chunks])
+        else:
+            points, labels, key = np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros(0, np.int32)
+        del chunks
         n_tiles = shape[0] * shape[1]
         # Stable radix sort when the keys fit 16 bits (the usual case), else a stable merge sort.
         order = np.argsort(key.astype(np.uint16) if n_tiles <= 0xFFFF else key, kind="stable")
