@@ -5,24 +5,33 @@ regular lattice per triangle (``spacing`` metres, default 0.07 = a third of a vo
 near the trajectory are kept, and per scan they are moved into the LiDAR frame and binned.
 Values: 0 empty, 1 inlier surface, 2 anomaly surface (anomaly wins in a shared voxel).
 A surface that only clips a voxel corner by less than about the spacing can be missed.
+
+On disk (reader and writer below): ``<seq>/ground_truth/occupancy/NNNNNN.npz``, a compressed numpy
+archive (``np.savez_compressed``) with one uint8 (256, 256, 32) array ``occupancy`` in (X, Y, Z)
+order of the SemanticKITTI grid (about 20-40 kB per scan instead of 4 MB as a ``.label`` file).
 """
 
 from __future__ import annotations
 
+import io
+import zipfile
 from pathlib import Path
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from occ_ingest.formats.voxels import read_voxel_labels
+from occ_ingest import atomic
+from occ_ingest.errors import FormatError, InputError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.simulation.mesh import SceneMesh
 
 GROUND_TRUTH_DIR = "ground_truth"
 OCCUPANCY_DIR = "occupancy"
+OCCUPANCY_KEY = "occupancy"
 POSES_LIDAR = "poses_lidar.txt"
 _TILE = 4.0
+_CHUNK_TRIANGLES = 20000
 
 
 @numba.njit(cache=True)
@@ -31,7 +40,7 @@ def _lattice(
     n1: NDArray[np.int64],
     n2: NDArray[np.int64],
     out: NDArray[np.float32],
-    owner: NDArray[np.int64],
+    owner: NDArray[np.int32],
 ) -> int:  # pragma: no cover - compiled
     count = 0
     for t in range(tris.shape[0]):
@@ -52,12 +61,14 @@ def _lattice(
     return count
 
 
-def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+def sample_surface(
+    mesh: SceneMesh, spacing: float = 0.07, *, copy: bool = True
+) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """Lattice samples of every triangle: points (N, 3) float32 (world) and their labels (N,) uint8.
 
     Each triangle is sampled as v0 + a*e1 + b*e2 (a + b <= 1) with steps of at most ``spacing``
     along both edges from v0, the vertex opposite the longest edge (so the lattice cells are not
-    slivers). Deterministic.
+    slivers). Deterministic. ``copy=False`` returns the points as a view of a larger buffer.
     """
     verts = mesh.vertices.astype(np.float64)
     tris = verts[mesh.triangles.astype(np.int64)]  # (T, 3, 3)
@@ -76,42 +87,58 @@ def sample_surface(mesh: SceneMesh, spacing: float = 0.07) -> tuple[NDArray[np.f
     n2 = np.maximum(1, np.ceil(np.linalg.norm(tris[:, 2] - tris[:, 0], axis=1) / spacing)).astype(np.int64)
     capacity = int(np.sum((n1 + 1) * (n2 + 1)))
     out = np.empty((capacity, 3), dtype=np.float32)
-    owner = np.empty(capacity, dtype=np.int64)
+    owner = np.empty(capacity, dtype=np.int32)
     count = _lattice(tris, n1, n2, out, owner)
-    return out[:count].copy(), mesh.triangle_label[owner[:count]]
+    points = out[:count].copy() if copy else out[:count]
+    return points, mesh.triangle_label[owner[:count]]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _bin_points(
     points: NDArray[np.float32],
     labels: NDArray[np.uint8],
     starts: NDArray[np.int64],
     ends: NDArray[np.int64],
-    rot: NDArray[np.float64],
-    origin: NDArray[np.float64],
-    lo: NDArray[np.float64],
-    voxel: float,
+    scale: NDArray[np.float64],
+    offset: NDArray[np.float64],
     dims: NDArray[np.int64],
-    out: NDArray[np.uint16],
+    out: NDArray[np.uint8],
 ) -> None:  # pragma: no cover - compiled
-    ny, nz = dims[1], dims[2]
+    """Voxel index i_c = floor(sum_j scale[c, j] * p_j - offset[c]) of each point; mark occupied."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    a00, a01, a02 = scale[0, 0], scale[0, 1], scale[0, 2]
+    a10, a11, a12 = scale[1, 0], scale[1, 1], scale[1, 2]
+    a20, a21, a22 = scale[2, 0], scale[2, 1], scale[2, 2]
+    b0, b1, b2 = offset[0], offset[1], offset[2]
     for r in range(starts.shape[0]):
         for k in range(starts[r], ends[r]):
-            dx = points[k, 0] - origin[0]
-            dy = points[k, 1] - origin[1]
-            dz = points[k, 2] - origin[2]
-            ix = int(np.floor((rot[0, 0] * dx + rot[1, 0] * dy + rot[2, 0] * dz - lo[0]) / voxel))
-            if ix < 0 or ix >= dims[0]:
+            x = np.float64(points[k, 0])
+            y = np.float64(points[k, 1])
+            z = np.float64(points[k, 2])
+            fx = np.floor(a00 * x + a01 * y + a02 * z - b0)
+            fy = np.floor(a10 * x + a11 * y + a12 * z - b1)
+            fz = np.floor(a20 * x + a21 * y + a22 * z - b2)
+            if fx < 0 or fx >= nx or fy < 0 or fy >= ny or fz < 0 or fz >= nz:
                 continue
-            iy = int(np.floor((rot[0, 1] * dx + rot[1, 1] * dy + rot[2, 1] * dz - lo[1]) / voxel))
-            if iy < 0 or iy >= ny:
-                continue
-            iz = int(np.floor((rot[0, 2] * dx + rot[1, 2] * dy + rot[2, 2] * dz - lo[2]) / voxel))
-            if iz < 0 or iz >= nz:
-                continue
-            flat = (ix * ny + iy) * nz + iz
-            value = 2 if labels[k] == 2 else 1
-            out[flat] = max(out[flat], value)
+            flat = (int(fx) * ny + int(fy)) * nz + int(fz)
+            if labels[k] == 2:
+                out[flat] = 2
+            elif out[flat] == 0:
+                out[flat] = 1
+
+
+def _near_tiles(
+    centres: NDArray[np.float64], pose: NDArray[np.float64], grid: VoxelGridSpec
+) -> NDArray[np.bool_]:
+    """(K,) True for the tiles (world xy centres (K, 2)) whose samples can fall in the pose's grid.
+
+    A tile is near when its centre lies within the grid's xy footprint grown by 3/4 of a tile
+    (more than half the tile diagonal), in the pose's frame.
+    """
+    rel = np.einsum("ki,ij->kj", centres - pose[:2, 3], pose[:2, :2])
+    margin = _TILE * 0.75
+    lo, hi = np.asarray(grid.min_corner)[:2], np.asarray(grid.max_corner)[:2]
+    return np.all((rel >= lo - margin) & (rel <= hi + margin), axis=1)
 
 
 class SurfaceOccupancy:
@@ -138,29 +165,65 @@ class SurfaceOccupancy:
             mesh.vertices.astype(np.float64), mesh.triangles.astype(np.int64), max_edge=2.0, return_index=True
         )
         tri = verts[faces]
+        centre = tri.mean(axis=1)
         lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
         reach = float(np.hypot(max(abs(lo[0]), abs(hi[0])), max(abs(lo[1]), abs(hi[1])))) + 2.0
-        dist, nearest = cKDTree(poses[:, :2, 3]).query(tri.mean(axis=1)[:, :2])
+        dist, nearest = cKDTree(poses[:, :2, 3]).query(centre[:, :2])
         z_sensor = poses[nearest, 2, 3]
         keep = (
             (dist <= reach)
             & (tri[:, :, 2].min(axis=1) <= z_sensor + hi[2] + 1.5)
             & (tri[:, :, 2].max(axis=1) >= z_sensor + lo[2] - 1.5)
         )
-        sub = SceneMesh(
-            vertices=verts.astype(np.float32),
-            triangles=faces[keep].astype(np.uint32),
-            triangle_class=mesh.triangle_class[source[keep]],
-            triangle_label=mesh.triangle_label[source[keep]],
-            triangle_reflectivity=mesh.triangle_reflectivity[source[keep]],
-        )
-        points, labels = sample_surface(sub, spacing)
-        tiles = np.floor(points[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32)
-        self._t0 = tiles.min(axis=0) if len(tiles) else np.zeros(2, np.int32)
-        tiles -= self._t0
-        self._ny = int(tiles[:, 1].max()) + 1 if len(tiles) else 1
-        key = tiles[:, 0] * self._ny + tiles[:, 1]
-        n_tiles = int(key.max()) + 1 if len(key) else 0
+        # Tiles that some scan's grid reaches (the same test as in occupancy()); triangles are kept
+        # when their centroid's tile or a neighbour is such a tile (samples lie within 1.2 m of the
+        # centroid: edges <= 2 m), and afterwards only the samples in those tiles.
+        tile_of = np.floor(centre[:, :2] / _TILE).astype(np.int64)
+        if keep.any():
+            t_lo = tile_of[keep].min(axis=0) - 1
+            shape = tuple(int(v) for v in tile_of[keep].max(axis=0) - t_lo + 2)
+        else:
+            t_lo, shape = np.zeros(2, np.int64), (1, 1)
+        cells = np.stack(np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"), -1)
+        centres = (cells.reshape(-1, 2) + t_lo + 0.5) * _TILE
+        active = np.zeros(len(centres), dtype=bool)
+        for pose in poses:
+            active |= _near_tiles(centres, pose, grid)
+        rows = active.reshape(shape).copy()  # grown by one tile along x, then along y
+        rows[1:] |= active.reshape(shape)[:-1]
+        rows[:-1] |= active.reshape(shape)[1:]
+        grown = rows.copy()
+        grown[:, 1:] |= rows[:, :-1]
+        grown[:, :-1] |= rows[:, 1:]
+        local = np.clip(tile_of - t_lo, 0, np.asarray(shape) - 1)
+        keep &= grown[local[:, 0], local[:, 1]]
+        # Sampled in chunks of triangles, each cut to the active tiles at once (bounds the memory).
+        vertices = verts.astype(np.float32)
+        kept = np.flatnonzero(keep)
+        chunks: list[tuple[NDArray[np.float32], NDArray[np.uint8], NDArray[np.int32]]] = []
+        for first in range(0, len(kept), _CHUNK_TRIANGLES):
+            part = kept[first : first + _CHUNK_TRIANGLES]
+            sub = SceneMesh(
+                vertices=vertices,
+                triangles=faces[part].astype(np.uint32),
+                triangle_class=mesh.triangle_class[source[part]],
+                triangle_label=mesh.triangle_label[source[part]],
+                triangle_reflectivity=mesh.triangle_reflectivity[source[part]],
+            )
+            pts, lab = sample_surface(sub, spacing, copy=False)
+            tiles = np.floor(pts[:, :2] * np.float32(1.0 / _TILE)).astype(np.int32) - t_lo.astype(np.int32)
+            np.clip(tiles, 0, np.asarray(shape, dtype=np.int32) - 1, out=tiles)
+            key = tiles[:, 0] * np.int32(shape[1]) + tiles[:, 1]
+            inside = active[key]
+            chunks.append((pts[inside], lab[inside], key[inside]))
+        if chunks:
+            points = np.concatenate([c[0] for c in chunks])
+            labels = np.concatenate([c[1] for c in chunks])
+            key = np.concatenate([c[2] for c in chunks])
+        else:
+            points, labels, key = np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros(0, np.int32)
+        del chunks
+        n_tiles = shape[0] * shape[1]
         # Stable radix sort when the keys fit 16 bits (the usual case), else a stable merge sort.
         order = np.argsort(key.astype(np.uint16) if n_tiles <= 0xFFFF else key, kind="stable")
         self.points = points[order]
@@ -170,35 +233,36 @@ class SurfaceOccupancy:
         ends = np.cumsum(counts)
         self._starts = (ends - counts)[occupied].astype(np.int64)
         self._ends = ends[occupied].astype(np.int64)
-        tx, ty = np.divmod(occupied, self._ny)
-        self._tile_centres = (np.stack([tx, ty], 1) + self._t0 + 0.5) * _TILE
+        tx, ty = np.divmod(occupied, shape[1])
+        self._tile_centres = (np.stack([tx, ty], 1) + t_lo + 0.5) * _TILE
 
     @property
     def num_samples(self) -> int:
         """Number of kept surface samples."""
         return len(self.points)
 
-    def occupancy(self, T_world_lidar: NDArray[np.floating]) -> NDArray[np.uint16]:
-        """uint16 (X, Y, Z) grid in the LiDAR frame of the 4x4 pose: 0 empty, 1 inlier, 2 anomaly."""
+    def occupancy(self, T_world_lidar: NDArray[np.floating]) -> NDArray[np.uint8]:
+        """uint8 (X, Y, Z) grid in the LiDAR frame of the 4x4 pose: 0 empty, 1 inlier, 2 anomaly.
+
+        Releases the GIL while binning, so scans can be processed in a worker thread.
+        """
         pose = np.asarray(T_world_lidar, dtype=np.float64)
         grid = self.grid
-        # Tiles whose centre lies within the grid's footprint grown by half a tile diagonal.
-        rel = (self._tile_centres - pose[:2, 3]) @ pose[:2, :2]
-        margin = _TILE * 0.75
-        lo, hi = np.asarray(grid.min_corner), np.asarray(grid.max_corner)
-        near = np.all((rel >= lo[:2] - margin) & (rel <= hi[:2] + margin), axis=1)
-        out = np.zeros(grid.dims, dtype=np.uint16)
+        near = _near_tiles(self._tile_centres, pose, grid)
+        lo = np.asarray(grid.min_corner, dtype=np.float64)
+        out = np.zeros(grid.dims, dtype=np.uint8)
         if not near.any():
             return out
+        # Grid coordinates (in voxels) of a world point p: R^T (p - t) / voxel - lo / voxel.
+        scale = pose[:3, :3].T / float(grid.voxel_size)
+        offset = scale @ pose[:3, 3] + lo / float(grid.voxel_size)
         _bin_points(
             self.points,
             self.labels,
             self._starts[near],
             self._ends[near],
-            pose[:3, :3],
-            pose[:3, 3],
-            lo.astype(np.float64),
-            float(grid.voxel_size),
+            np.ascontiguousarray(scale),
+            offset.astype(np.float64),
             np.asarray(grid.dims, dtype=np.int64),
             out.reshape(-1),
         )
@@ -206,10 +270,44 @@ class SurfaceOccupancy:
 
 
 def occupancy_path(seq_dir: Path, frame: int) -> Path:
-    """``<seq>/ground_truth/occupancy/NNNNNN.label``."""
-    return Path(seq_dir) / GROUND_TRUTH_DIR / OCCUPANCY_DIR / f"{frame:06d}.label"
+    """``<seq>/ground_truth/occupancy/NNNNNN.npz``."""
+    return Path(seq_dir) / GROUND_TRUTH_DIR / OCCUPANCY_DIR / f"{frame:06d}.npz"
+
+
+def write_occupancy(
+    path: Path, occupancy: NDArray[np.integer], grid: VoxelGridSpec = SEMANTIC_KITTI_GRID
+) -> None:
+    """Write an (X, Y, Z) grid of 0/1/2 values as a compressed ``.npz`` (uint8 array ``occupancy``).
+
+    Atomic, and byte-identical for the same grid (numpy's zip members carry a fixed timestamp).
+    """
+    array = np.asarray(occupancy)
+    if array.shape != grid.dims:
+        raise FormatError(f"{path}: occupancy shape {array.shape}, expected {grid.dims}")
+    if array.size and (array.min() < 0 or array.max() > 2):
+        raise FormatError(f"{path}: occupancy values must be 0, 1 or 2")
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, occupancy=np.ascontiguousarray(array, dtype=np.uint8))
+    atomic.write_bytes(Path(path), buffer.getvalue())
+
+
+def read_occupancy(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint16]:
+    """Read an occupancy ``.npz`` written by :func:`write_occupancy` as uint16 (X, Y, Z)."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            if OCCUPANCY_KEY not in archive.files:
+                raise FormatError(f"{path}: no {OCCUPANCY_KEY!r} array (has {sorted(archive.files)})")
+            array = archive[OCCUPANCY_KEY]
+    except FileNotFoundError as err:
+        raise InputError(f"{path}: file not found") from err
+    except (zipfile.BadZipFile, OSError, ValueError) as err:
+        raise FormatError(f"{path}: not a ground-truth occupancy .npz ({err})") from err
+    if array.shape != grid.dims or array.dtype != np.uint8:
+        raise FormatError(f"{path}: occupancy is {array.dtype} {array.shape}, expected uint8 {grid.dims}")
+    return array.astype(np.uint16)
 
 
 def read_ground_truth_occupancy(seq_dir: Path, frame: int) -> NDArray[np.uint16]:
     """Ground-truth occupancy of scan ``frame``: uint16 (256, 256, 32), 0 empty, 1 inlier, 2 anomaly."""
-    return read_voxel_labels(occupancy_path(seq_dir, frame))
+    return read_occupancy(occupancy_path(seq_dir, frame))
