@@ -7,6 +7,7 @@ writes PNGs, so memory stays at a few frames whatever the bag's length.
 
 from __future__ import annotations
 
+import contextlib
 import re
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -22,6 +23,7 @@ from converters.ros_image import decode_any, depth_to_metres
 from converters.rosbag_source import TF_TYPES, BagSource, StereoTopics
 from converters.stereo_geometry import FramePipeline, StereoGeometry, build_geometry
 from converters.stereo_pairing import PairingStats, StereoPairer
+from converters.stereo_rerun import StereoRerunLog, check_rrd_target, describe
 from occ_ingest.errors import CalibrationError, ConfigError, InputError
 
 F64 = NDArray[np.float64]
@@ -263,14 +265,20 @@ def convert_bag(
     *,
     force: bool = False,
     progress: Progress | None = None,
+    rerun: Path | None = None,
 ) -> Bag2KittiResult:
     """Convert a stereo recording to ``out/sequences/<seq>`` (and the pseudo-LiDAR folder).
+
+    ``rerun``: also log every written frame to this ``.rrd`` (see :mod:`converters.stereo_rerun`);
+    not written when an identical output exists and nothing is converted.
 
     Raises:
         InputError / FormatError: unreadable, truncated bag or topics not found (message lists them).
         CalibrationError: camera_info missing, not matching the images, or no stereo extrinsics.
         OutputExistsError: the output exists with other options and ``force`` is False.
     """
+    if rerun is not None:
+        check_rrd_target(rerun, force)
     with BagSource(bags) as bag:
         depth_topic = config.depth if config.depth_mode == "topic" else None
         topics = bag.find_stereo_topics(config.left, config.right, depth_topic)
@@ -343,9 +351,16 @@ def convert_bag(
 
             return load
 
-        with KittiStereoWriter(
-            out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression
-        ) as writer:
+        with (
+            KittiStereoWriter(
+                out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression
+            ) as writer,
+            StereoRerunLog(
+                rerun, calib, force=force, description=describe("bag2kitti", bag.label, writer.final_seq)
+            )
+            if rerun is not None
+            else contextlib.nullcontext() as rrd,
+        ):
             pipeline = FramePipeline(
                 geometry,
                 writer,
@@ -353,6 +368,7 @@ def convert_bag(
                 depth=config.depth_mode,
                 max_depth_m=config.max_depth_m,
                 workers=config.workers,
+                on_frame=rrd,
             )
             pair_index = 0
 
@@ -371,7 +387,8 @@ def convert_bag(
                             if abs(s - stamp_l) <= config.max_dt_ns
                         ]
                         depth_msg = min(near, key=lambda item: item[0])[1] if near else None
-                    pipeline.submit(len(stamps), loader(left_msg, right_msg, depth_msg))
+                    time_s = (stamp_l - (stamps[0] if stamps else stamp_l)) / 1e9
+                    pipeline.submit(len(stamps), loader(left_msg, right_msg, depth_msg), time_s)
                     stamps.append(stamp_l)
                     if progress is not None:
                         progress(len(stamps), total)
@@ -416,6 +433,8 @@ def convert_bag(
             if pipeline.missing_depth:
                 notes.append(f"{pipeline.missing_depth} pairs had no depth message within --max-dt")
             times = (np.asarray(stamps, dtype=np.int64) - stamps[0]) / 1e9
+            if rrd is not None and poses is not None:
+                rrd.log_poses(poses, times)
             lidar_source = None if lidar_name is None else (config.depth if depth_topic else "sgbm")
             seq_dir = writer.commit(
                 calib=calib,

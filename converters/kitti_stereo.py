@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -132,6 +133,24 @@ def check_output(root: Path, seq: str, config: Any, inputs: dict[str, Any], forc
     )
 
 
+@dataclass(frozen=True, eq=False)
+class WrittenFrame:
+    """What :meth:`KittiStereoWriter.write_frame` wrote (for logging, e.g. to Rerun).
+
+    Attributes:
+        index: frame number.
+        left_png, right_png: the encoded ``image_2`` / ``image_3`` PNG bytes.
+        depth_mm: (H, W) uint16 depth in millimetres (0 invalid) as in ``depth/``, or None.
+        points: (N, 4) float32 pseudo-LiDAR scan (x, y, z, 1 in the Tr frame), or None.
+    """
+
+    index: int
+    left_png: bytes
+    right_png: bytes
+    depth_mm: NDArray[np.uint16] | None = None
+    points: NDArray[np.float32] | None = None
+
+
 class KittiStereoWriter:
     """Write one KITTI stereo sequence; frames may be written from several threads at once.
 
@@ -177,14 +196,17 @@ class KittiStereoWriter:
         right: NDArray[np.uint8],
         depth_m: NDArray[np.floating] | None = None,
         points: NDArray[np.floating] | None = None,
-    ) -> None:
+    ) -> WrittenFrame:
         """Write frame ``index``: rectified left/right (8-bit BGR or mono), optional depth (metres,
-        camera 2 pixels) and pseudo-LiDAR points (N, 3 or 4) in the Tr frame."""
+        camera 2 pixels) and pseudo-LiDAR points (N, 3 or 4) in the Tr frame; returns what was written."""
         name = frame_name(index)
+        depth_mm = None
+        scan = None
         if depth_m is not None:
             depth_dir = self.stage_seq / "depth"
             depth_dir.mkdir(exist_ok=True)
-            atomic.write_bytes(depth_dir / f"{name}.png", encode_png(depth_to_png_mm(depth_m), 1))
+            depth_mm = depth_to_png_mm(depth_m)
+            atomic.write_bytes(depth_dir / f"{name}.png", encode_png(depth_mm, 1))
         if points is not None:
             if self.stage_lidar is None:
                 raise ValueError("pseudo-LiDAR points given but the writer has no lidar_name")
@@ -192,10 +214,11 @@ class KittiStereoWriter:
             scan = np.ones((pts.shape[0], 4), dtype=np.float32)
             scan[:, :3] = pts[:, :3]
             write_scan(self.stage_lidar / f"{name}.bin", scan)
-        atomic.write_bytes(
-            self.stage_seq / "image_3" / f"{name}.png", encode_png(right, self.png_compression)
-        )
-        atomic.write_bytes(self.stage_seq / "image_2" / f"{name}.png", encode_png(left, self.png_compression))
+        right_png = encode_png(right, self.png_compression)
+        atomic.write_bytes(self.stage_seq / "image_3" / f"{name}.png", right_png)
+        left_png = encode_png(left, self.png_compression)
+        atomic.write_bytes(self.stage_seq / "image_2" / f"{name}.png", left_png)
+        return WrittenFrame(index, left_png, right_png, depth_mm, scan)
 
     def commit(
         self,

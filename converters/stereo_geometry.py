@@ -229,10 +229,11 @@ class FramePipeline:
     """Turn raw pairs into written KITTI frames on a bounded thread pool (OpenCV releases the GIL
     in decoding, remapping, SGBM and PNG encoding, so 2 workers use both cores).
 
-    ``submit(index, load)`` queues a frame; ``load()`` runs on a worker and returns the decoded raw
-    ``(left, right, depth_m or None)``. At most ``2 * workers`` frames are in flight, which bounds
+    ``submit(index, load, meta)`` queues a frame; ``load()`` runs on a worker and returns the decoded
+    raw ``(left, right, depth_m or None)``. At most ``2 * workers`` frames are in flight, which bounds
     memory. ``workers=0`` runs everything inline. Errors of a frame are raised by a later
-    ``submit`` or by :meth:`close`.
+    ``submit`` or by :meth:`close`. ``on_frame(written, meta)`` (e.g. a Rerun logger) is called
+    after each frame is written, one call at a time (under a lock), from the worker thread.
     """
 
     def __init__(
@@ -246,6 +247,7 @@ class FramePipeline:
         max_depth_m: float = 80.0,
         workers: int = 2,
         lidar_grid: Any = None,
+        on_frame: Callable[[Any, Any], None] | None = None,
     ) -> None:
         from occ_ingest.grid import SEMANTIC_KITTI_GRID
 
@@ -259,13 +261,15 @@ class FramePipeline:
         self.max_depth_m = max_depth_m
         self.grid = lidar_grid or SEMANTIC_KITTI_GRID
         self.workers = max(0, int(workers))
+        self.on_frame = on_frame
         self.written = 0
         self.missing_depth = 0
         self._lock = threading.Lock()
+        self._log_lock = threading.Lock()
         self._pending: deque[Future[None]] = deque()
         self._pool = ThreadPoolExecutor(max_workers=self.workers) if self.workers else None
 
-    def _process(self, index: int, load: Callable[[], tuple[Any, Any, Any]]) -> None:
+    def _process(self, index: int, load: Callable[[], tuple[Any, Any, Any]], meta: Any = None) -> None:
         from occ_ingest.stereo_depth import depth_to_points, sgbm_depth
 
         left_raw, right_raw, depth_raw = load()
@@ -289,17 +293,21 @@ class FramePipeline:
         points = None
         if depth is not None:
             points = depth_to_points(depth, self.geometry.P0, self.T_cam0_lidar, self.grid)
-        self.writer.write_frame(index, left, right, depth_m=depth, points=points)
+        written = self.writer.write_frame(index, left, right, depth_m=depth, points=points)
         with self._lock:
             self.written += 1
+        if self.on_frame is not None:
+            with self._log_lock:
+                self.on_frame(written, meta)
 
-    def submit(self, index: int, load: Callable[[], tuple[Any, Any, Any]]) -> None:
+    def submit(self, index: int, load: Callable[[], tuple[Any, Any, Any]], meta: Any = None) -> None:
+        """Queue frame ``index`` (blocks while ``2 * workers`` frames are in flight)."""
         if self._pool is None:
-            self._process(index, load)
+            self._process(index, load, meta)
             return
         while len(self._pending) >= 2 * self.workers:
             self._pending.popleft().result()
-        self._pending.append(self._pool.submit(self._process, index, load))
+        self._pending.append(self._pool.submit(self._process, index, load, meta))
 
     def close(self) -> None:
         """Wait for every queued frame (re-raising the first error) and stop the workers."""

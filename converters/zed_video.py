@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from converters.kitti_stereo import KittiStereoWriter, check_output, sequence_dir
 from converters.stereo_geometry import FramePipeline, StereoGeometry, build_geometry
+from converters.stereo_rerun import StereoRerunLog, check_rrd_target, describe
 from occ_ingest.errors import CalibrationError, ConfigError, InputError, OutputExistsError
 
 # --resolution names (ZED SDK) -> section names of the .conf
@@ -190,8 +191,12 @@ def convert_zed(
     force: bool = False,
     stop: threading.Event | None = None,
     progress: Progress | None = None,
+    rerun: Path | None = None,
 ) -> Zed2KittiResult:
     """Convert a side-by-side ZED stream to ``out/sequences/<seq>``.
+
+    ``rerun``: also log every written frame to this ``.rrd`` (see :mod:`converters.stereo_rerun`);
+    it is complete when the conversion ends, also when stopped by ``stop`` (Ctrl-C).
 
     Raises:
         InputError: source cannot be opened or gives no frames.
@@ -200,6 +205,8 @@ def convert_zed(
     """
     from calib.zed import ZED_RESOLUTIONS, read_zed_conf, resolution_for_width
 
+    if rerun is not None:
+        check_rrd_target(rerun, force)
     stereos = read_zed_conf(conf)
     section = RESOLUTION_SECTIONS[config.resolution.upper()] if config.resolution else None
     eye_size = ZED_RESOLUTIONS[section] if section else None
@@ -245,9 +252,16 @@ def convert_zed(
         started = time.monotonic()
         next_keep = 0
         period = None if (config.fps is None or capture.live) else round(1e9 / config.fps)
-        with KittiStereoWriter(
-            out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression
-        ) as writer:
+        with (
+            KittiStereoWriter(
+                out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression
+            ) as writer,
+            StereoRerunLog(
+                rerun, calib, force=force, description=describe("zed2kitti", source, writer.final_seq)
+            )
+            if rerun is not None
+            else contextlib.nullcontext() as rrd,
+        ):
             pipeline = FramePipeline(
                 geometry,
                 writer,
@@ -255,6 +269,7 @@ def convert_zed(
                 depth=config.depth,
                 max_depth_m=config.max_depth_m,
                 workers=config.workers,
+                on_frame=rrd,
             )
             with pipeline:
                 item: tuple[int, NDArray[np.uint8], NDArray[np.uint8]] | None = first
@@ -264,7 +279,8 @@ def convert_zed(
                         if period is not None:
                             next_keep = t_ns + period - period // 10
                         frame = (left, right, None)
-                        pipeline.submit(len(stamps), lambda frame=frame: frame)  # type: ignore[misc]
+                        time_s = (t_ns - (stamps[0] if stamps else t_ns)) / 1e9
+                        pipeline.submit(len(stamps), lambda frame=frame: frame, time_s)  # type: ignore[misc]
                         stamps.append(t_ns)
                         if progress is not None:
                             progress(len(stamps), time.monotonic() - started)

@@ -53,6 +53,14 @@ def bag2kitti(
     ] = None,
     max_depth: Annotated[float, typer.Option(help="Depth beyond this many metres is invalid.")] = 80.0,
     workers: Annotated[int, typer.Option(help="Worker threads for decode/rectify/encode (0: inline).")] = 2,
+    rerun: Annotated[
+        Path | None,
+        typer.Option(
+            "--rerun",
+            help="Also log each written frame (left PNG, calib, depth, pose) to this Rerun .rrd; "
+            "open it with `rerun FILE.rrd`.",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing different output.")] = False,
 ) -> int:
     """Convert a stereo ROS bag (zed-ros-wrapper, zed-ros2-wrapper, any left/right pair) to KITTI.
@@ -95,10 +103,15 @@ def bag2kitti(
             out,
             config,
             force=force,
+            rerun=rerun,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     if result.skipped:
         console.print(f"{result.sequence_dir}: identical output exists, nothing to do")
+        if rerun is not None:
+            console.print(
+                f"note: {rerun} not written; use `occ-ingest view {out} --save {rerun}`", markup=False
+            )
         return 0
     console.print(
         f"{result.sequence_dir}: {result.frames} frames ({result.geometry.mode}, "
@@ -108,6 +121,8 @@ def bag2kitti(
     console.print(result.pairing.summary(), markup=False, highlight=False)
     for note in result.notes:
         console.print(f"note: {note}", markup=False, highlight=False)
+    if rerun is not None:
+        console.print(f"wrote {rerun}; open it with: rerun {rerun}", markup=False, highlight=False)
     return 0
 
 

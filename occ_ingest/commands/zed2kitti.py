@@ -38,6 +38,14 @@ def zed2kitti(
     ] = 0.0,
     lidar_name: Annotated[str, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar.")] = "sgbm",
     workers: Annotated[int, typer.Option(help="Worker threads for rectify/encode (0: inline).")] = 2,
+    rerun: Annotated[
+        Path | None,
+        typer.Option(
+            "--rerun",
+            help="Also log each written frame (left PNG, calib, depth, pose) to this Rerun .rrd; "
+            "open it with `rerun FILE.rrd`.",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
 ) -> int:
     """Convert a ZED side-by-side video or live camera to KITTI, rectified with the factory .conf.
@@ -82,11 +90,16 @@ def zed2kitti(
             out,
             config,
             force=force,
+            rerun=rerun,
             stop=stop,
             progress=lambda n, t: bar.update(task, completed=n, fps=n / t if t > 0 else 0.0),
         )
     if result.skipped:
         console.print(f"{result.sequence_dir}: identical output exists, nothing to do")
+        if rerun is not None:
+            console.print(
+                f"note: {rerun} not written; use `occ-ingest view {out} --save {rerun}`", markup=False
+            )
         return 0
     console.print(
         f"{result.sequence_dir}: {result.frames} frames ({result.resolution}, {result.geometry.size[0]}x"
@@ -95,6 +108,8 @@ def zed2kitti(
         markup=False,
         highlight=False,
     )
+    if rerun is not None:
+        console.print(f"wrote {rerun}; open it with: rerun {rerun}", markup=False, highlight=False)
     return 0
 
 
