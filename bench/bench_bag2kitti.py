@@ -1,15 +1,21 @@
 """Benchmark of ``bag2kitti`` on a ROS 1 bag of 1280 x 720 bgra8 stereo pairs (a ZED HD720 rectified
 stream), against a naive single-threaded loop (rosbags read, decode, ``cv2.imwrite``) in the same run.
 
-Each variant runs in its own process (peak RSS = that process's ``ru_maxrss``), interleaved and
-repeated; medians are printed. The pixels are the real EuRoC frames resized to 1280 x 720 and tinted.
+The naive loop writes byte-identical PNGs (the same ``cv2.imwrite`` parameters as bag2kitti, see
+``converters.kitti_stereo.png_params``; checked by hashing every output file); ``--naive-default``
+adds the loop with OpenCV's default PNG parameters, what a first script would do. Each variant runs
+in its own process (peak RSS = that process's VmHWM), interleaved and repeated; medians are printed
+with the machine's load average. Timing starts after numpy, cv2 and rosbags are imported (both
+variants need them); everything else bag2kitti imports or prepares counts against it. The pixels are
+the real EuRoC frames resized to 1280 x 720 and tinted.
 
-    PYTHONPATH=$PWD python bench/bench_bag2kitti.py [--pairs 40] [--repeats 3] [--long 120]
+    PYTHONPATH=$PWD python bench/bench_bag2kitti.py [--pairs 60] [--repeats 5] [--long 200]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import resource
@@ -20,6 +26,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -53,83 +60,142 @@ def make_bag(path: Path, pairs: int) -> None:
     write_stereo_bag(path, cams[0], cams[1], spec)
 
 
-def run_naive(bag: Path, out: Path) -> int:
+# cv2.imwrite parameters of the naive loop: those of converters.kitti_stereo.png_params(1), spelled
+# out: zlib level 1 (default strategy), SUB row filter. None: OpenCV's defaults.
+NAIVE_PNG = {"naive": "same", "naive-default": None}
+
+
+FIRST: list[float] = []  # perf_counter when the first image is decoded (start-up done)
+
+
+def run_naive(bag: Path, out: Path, mode: str) -> int:
     """What a user would write first: read every image message, decode, cv2.imwrite, one thread."""
     import cv2
     import numpy as np
     from rosbags.highlevel import AnyReader
 
-    out.mkdir(parents=True)
-    count = 0
+    params: list[int] = []
+    if NAIVE_PNG[mode] == "same":
+        params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+    (out / "image_2").mkdir(parents=True)
+    (out / "image_3").mkdir(parents=True)
+    index = {LEFT: 0, RIGHT: 0}
     with AnyReader([bag]) as reader:
         connections = [c for c in reader.connections if c.topic in (LEFT, RIGHT)]
         for connection, _, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
             image = np.asarray(msg.data).reshape(msg.height, msg.width, 4)
             bgr = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
-            side = "2" if connection.topic == LEFT else "3"
-            cv2.imwrite(str(out / f"{side}_{count:06d}.png"), bgr)
-            count += 1
-    return count // 2
+            if not FIRST:
+                FIRST.append(time.perf_counter())
+            side = "image_2" if connection.topic == LEFT else "image_3"
+            cv2.imwrite(str(out / side / f"{index[connection.topic]:06d}.png"), bgr, params)
+            index[connection.topic] += 1
+    return min(index.values())
 
 
 def run_ours(bag: Path, out: Path, workers: int) -> int:
     from converters.bag2kitti import Bag2KittiConfig, convert_bag
 
-    return convert_bag([bag], out, Bag2KittiConfig(workers=workers)).frames
+    def progress(done: int, total: int) -> None:
+        if not FIRST:
+            FIRST.append(time.perf_counter())
+
+    return convert_bag([bag], out, Bag2KittiConfig(workers=workers), progress=progress).frames
 
 
-def child(mode: str, bag: Path, out: Path) -> None:
+def digest(root: Path) -> str:
+    """SHA-256 over the image_2/ and image_3/ PNG files (names and bytes)."""
+    sha = hashlib.sha256()
+    for side in ("image_2", "image_3"):
+        for path in sorted(next(root.rglob(side)).glob("*.png")):
+            sha.update(f"{side}/{path.name}".encode())
+            sha.update(path.read_bytes())
+    return sha.hexdigest()
+
+
+def child(mode: str, bag: Path, out: Path, check: bool) -> None:
+    import cv2  # noqa: F401  (imported by both variants: not timed)
+    import numpy  # noqa: F401
+    import rosbags.highlevel  # noqa: F401
+
     start = time.perf_counter()
-    pairs = run_naive(bag, out) if mode == "naive" else run_ours(bag, out, int(mode.split("-")[1]))
+    if mode.startswith("naive"):
+        pairs = run_naive(bag, out, mode)
+    else:
+        pairs = run_ours(bag, out, int(mode.split("-")[1]))
     elapsed = time.perf_counter() - start
     usage = resource.getrusage(resource.RUSAGE_SELF)
     cpu = usage.ru_utime + usage.ru_stime
     # VmHWM is this process image's peak RSS (ru_maxrss would include the parent's, kept across exec)
     status = Path("/proc/self/status").read_text()
     peak_kb = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("VmHWM:"))
-    print(json.dumps({"pairs": pairs, "seconds": elapsed, "cpu_s": cpu, "peak_mb": peak_kb / 1024}))
+    startup = FIRST[0] - start
+    result = {
+        "pairs": pairs,
+        "seconds": elapsed,
+        "startup_s": startup,
+        "steady": (pairs - 1) / (elapsed - startup),
+        "cpu_s": cpu,
+        "peak_mb": peak_kb / 1024,
+    }
+    if check:
+        result["digest"] = digest(out)
+    print(json.dumps(result))
 
 
-def measure(mode: str, bag: Path, work: Path) -> dict[str, float]:
+def measure(mode: str, bag: Path, work: Path, check: bool = False) -> dict[str, Any]:
     out = work / f"out-{mode}"
     shutil.rmtree(out, ignore_errors=True)
+    load = os.getloadavg()[0]
+    command = [sys.executable, __file__, "--child", mode, "--bag", str(bag), "--out", str(out)]
     proc = subprocess.run(
-        [sys.executable, __file__, "--child", mode, "--bag", str(bag), "--out", str(out)],
-        capture_output=True, text=True, check=True, cwd=REPO,
-    )  # fmt: skip
+        command + (["--check"] if check else []), capture_output=True, text=True, check=True, cwd=REPO
+    )
     shutil.rmtree(out, ignore_errors=True)
-    result: dict[str, float] = json.loads(proc.stdout.strip().splitlines()[-1])
+    result: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    result["load"] = (load + os.getloadavg()[0]) / 2
     return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--pairs", type=int, default=40)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--long", type=int, default=120, help="pairs of the long bag (memory check); 0 skips")
+    parser.add_argument("--pairs", type=int, default=60)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--long", type=int, default=200, help="pairs of the long bag (memory check); 0 skips")
+    parser.add_argument("--naive-default", action="store_true", help="also time the loop with cv2 defaults")
     parser.add_argument("--child")
+    parser.add_argument("--check", action="store_true")
     parser.add_argument("--bag", type=Path)
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     if args.child:
-        child(args.child, args.bag, args.out)
+        child(args.child, args.bag, args.out, args.check)
         return
     with tempfile.TemporaryDirectory(prefix="bench-bag2kitti-") as tmp:
         work = Path(tmp)
         bag = work / "hd720.bag"
         make_bag(bag, args.pairs)
         print(f"bag: {bag.stat().st_size / 1e6:.0f} MB, {args.pairs} pairs of 1280x720 bgra8")
-        modes = ["naive", "ours-2", "ours-0"]
-        runs: dict[str, list[dict[str, float]]] = {m: [] for m in modes}
+        modes = ["naive", "ours-2", "ours-0"] + (["naive-default"] if args.naive_default else [])
+        same = {mode: measure(mode, bag, work, check=True)["digest"] for mode in ("naive", "ours-2")}
+        if same["naive"] != same["ours-2"]:
+            raise SystemExit("the naive loop and bag2kitti wrote different PNG files")
+        print("naive loop and bag2kitti write byte-identical image_2/ and image_3/ PNGs")
+        runs: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}
+        ratios = []
         for _ in range(args.repeats):
             for mode in modes:
                 runs[mode].append(measure(mode, bag, work))
+            ratios.append(runs["naive"][-1]["seconds"] / runs["ours-2"][-1]["seconds"])
         rate = {m: statistics.median(r["pairs"] / r["seconds"] for r in runs[m]) for m in modes}
+        steady = {m: statistics.median(r["steady"] for r in runs[m]) for m in modes}
+        startup = {m: statistics.median(r["startup_s"] for r in runs[m]) for m in modes}
         peak = {m: max(r["peak_mb"] for r in runs[m]) for m in modes}
         cpu = {m: statistics.median(r["cpu_s"] / r["pairs"] for r in runs[m]) for m in modes}
         labels = {
             "naive": "naive loop (1 thread)",
+            "naive-default": "naive, cv2 default PNG",
             "ours-2": "bag2kitti (2 workers)",
             "ours-0": "bag2kitti (inline)",
         }
@@ -137,9 +203,19 @@ def main() -> None:
             median = f"{rate[mode]:6.2f} pairs/s (median of {args.repeats})"
             print(
                 f"{labels[mode]:24s} {median}  {1000 * cpu[mode]:5.0f} ms CPU/pair  peak {peak[mode]:5.0f} MB"
+                f"  start-up {startup[mode]:4.2f} s, after it {steady[mode]:6.2f} pairs/s"
             )
-        print(f"speed-up bag2kitti / naive: {rate['ours-2'] / rate['naive']:.2f}x")
-        print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        print(
+            f"speed-up bag2kitti / naive: {rate['ours-2'] / rate['naive']:.2f}x (ratio of medians), "
+            f"per-round ratios {', '.join(f'{r:.2f}' for r in ratios)} "
+            f"(median {statistics.median(ratios):.2f})"
+        )
+        print(f"after start-up: {steady['ours-2'] / steady['naive']:.2f}x")
+        loads = [r["load"] for rs in runs.values() for r in rs]
+        print(
+            f"1-min load average during the runs: median {statistics.median(loads):.1f} "
+            f"(min {min(loads):.1f}, max {max(loads):.1f}) on {os.cpu_count()} cores"
+        )
         if args.long:
             long_bag = work / "long.bag"
             bag.unlink()

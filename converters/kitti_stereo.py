@@ -54,18 +54,17 @@ def frame_name(index: int) -> str:
     return f"{index:06d}"
 
 
-def encode_png(image: NDArray[Any], compression: int = 1) -> bytes:
-    """PNG bytes of an 8-bit (H, W[, 3]) BGR/mono or uint16 (H, W) image.
+def png_params(compression: int = 1) -> list[int]:
+    """OpenCV PNG writer parameters of every image written: zlib level ``compression``, default
+    zlib strategy, SUB row filter. OpenCV's own default (no parameters: level 1, Z_RLE strategy,
+    SUB filter) is slower and larger: a 1280 x 720 colour frame takes ~34 ms / ~800 kB here
+    against ~40 ms / ~1.07 MB."""
+    return [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
 
-    zlib level ``compression`` with the SUB row filter: on OpenCV 5 this is as fast as the default
-    and about 15 % smaller (1280 x 720 frames: ~30 ms, ~540 kB)."""
-    params = [
-        cv2.IMWRITE_PNG_COMPRESSION,
-        int(compression),
-        cv2.IMWRITE_PNG_FILTER,
-        cv2.IMWRITE_PNG_FILTER_SUB,
-    ]
-    ok, buffer = cv2.imencode(".png", image, params)
+
+def encode_png(image: NDArray[Any], compression: int = 1) -> bytes:
+    """PNG bytes (see :func:`png_params`) of an 8-bit (H, W[, 3]) BGR/mono or uint16 (H, W) image."""
+    ok, buffer = cv2.imencode(".png", image, png_params(compression))
     if not ok:
         raise FormatError(f"PNG encoding failed for an image of shape {image.shape} {image.dtype}")
     return buffer.tobytes()

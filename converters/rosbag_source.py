@@ -84,8 +84,10 @@ class BagSource:
         from rosbags.highlevel import AnyReader, AnyReaderError
         from rosbags.typesys import Stores, get_typestore
 
+        # ROS 1 bags always carry their message definitions: building the noetic store (~0.1 s)
+        # is only needed for ROS 2 bags, which may lack them.
         is_ros1 = all(p.suffix == ".bag" for p in self.paths)
-        store = get_typestore(Stores.ROS1_NOETIC if is_ros1 else Stores.ROS2_HUMBLE)
+        store = None if is_ros1 else get_typestore(Stores.ROS2_HUMBLE)
         try:
             reader = AnyReader(self.paths, default_typestore=store)
             reader.open()
