@@ -101,7 +101,9 @@ def run_ours(bag: Path, out: Path, workers: int) -> int:
         if not FIRST:
             FIRST.append(time.perf_counter())
 
-    return convert_bag([bag], out, Bag2KittiConfig(workers=workers), progress=progress).frames
+    result = convert_bag([bag], out, Bag2KittiConfig(workers=workers), progress=progress)
+    assert result.geometry.mode == "passthrough"  # rectified camera_infos: images are not remapped
+    return result.frames
 
 
 def digest(root: Path) -> str:
@@ -144,23 +146,32 @@ def child(mode: str, bag: Path, out: Path, check: bool) -> None:
     print(json.dumps(result))
 
 
+def busy_seconds() -> float:
+    """CPU seconds all processes of the machine have used so far (/proc/stat, all cores)."""
+    fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+    user, nice, system, _idle, _iowait, irq, softirq, steal = (int(v) for v in fields[:8])
+    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+
+
 def measure(mode: str, bag: Path, work: Path, check: bool = False) -> dict[str, Any]:
+    """Run one variant in a fresh process; ``other_cores``: CPU used meanwhile by everything else."""
     out = work / f"out-{mode}"
     shutil.rmtree(out, ignore_errors=True)
-    load = os.getloadavg()[0]
     command = [sys.executable, __file__, "--child", mode, "--bag", str(bag), "--out", str(out)]
+    busy, wall = busy_seconds(), time.perf_counter()
     proc = subprocess.run(
         command + (["--check"] if check else []), capture_output=True, text=True, check=True, cwd=REPO
     )
+    busy, wall = busy_seconds() - busy, time.perf_counter() - wall
     shutil.rmtree(out, ignore_errors=True)
     result: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
-    result["load"] = (load + os.getloadavg()[0]) / 2
+    result["other_cores"] = max(0.0, busy - result["cpu_s"]) / wall
     return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--pairs", type=int, default=60)
+    parser.add_argument("--pairs", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--long", type=int, default=200, help="pairs of the long bag (memory check); 0 skips")
     parser.add_argument("--naive-default", action="store_true", help="also time the loop with cv2 defaults")
@@ -184,8 +195,8 @@ def main() -> None:
         print("naive loop and bag2kitti write byte-identical image_2/ and image_3/ PNGs")
         runs: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}
         ratios = []
-        for _ in range(args.repeats):
-            for mode in modes:
+        for round_ in range(args.repeats):
+            for mode in modes[round_ % len(modes) :] + modes[: round_ % len(modes)]:  # rotate the order
                 runs[mode].append(measure(mode, bag, work))
             ratios.append(runs["naive"][-1]["seconds"] / runs["ours-2"][-1]["seconds"])
         rate = {m: statistics.median(r["pairs"] / r["seconds"] for r in runs[m]) for m in modes}
@@ -211,20 +222,33 @@ def main() -> None:
             f"(median {statistics.median(ratios):.2f})"
         )
         print(f"after start-up: {steady['ours-2'] / steady['naive']:.2f}x")
-        loads = [r["load"] for rs in runs.values() for r in rs]
-        print(
-            f"1-min load average during the runs: median {statistics.median(loads):.1f} "
-            f"(min {min(loads):.1f}, max {max(loads):.1f}) on {os.cpu_count()} cores"
-        )
+        print(f"machine load: {describe_load(runs)}")
         if args.long:
             long_bag = work / "long.bag"
             bag.unlink()
             make_bag(long_bag, args.long)
-            result = measure("ours-2", long_bag, work)
+            long_runs: dict[str, list[dict[str, Any]]] = {"naive": [], "ours-2": []}
+            for mode in ("ours-2", "naive", "naive", "ours-2"):
+                long_runs[mode].append(measure(mode, long_bag, work))
+            long_rate = {
+                m: statistics.median(r["pairs"] / r["seconds"] for r in rs) for m, rs in long_runs.items()
+            }
             print(
-                f"long bag {long_bag.stat().st_size / 1e6:.0f} MB, {args.long} pairs: "
-                f"{result['pairs'] / result['seconds']:.2f} pairs/s, peak {result['peak_mb']:.0f} MB"
+                f"long bag {long_bag.stat().st_size / 1e6:.0f} MB, {args.long} pairs (median of 2): "
+                f"bag2kitti {long_rate['ours-2']:.2f} pairs/s, peak "
+                f"{max(r['peak_mb'] for r in long_runs['ours-2']):.0f} MB; "
+                f"naive {long_rate['naive']:.2f} pairs/s; "
+                f"{long_rate['ours-2'] / long_rate['naive']:.2f}x; machine load: {describe_load(long_runs)}"
             )
+
+
+def describe_load(runs: dict[str, list[dict[str, Any]]]) -> str:
+    """Cores used by other processes while the variants ran (median, min, max) and the load average."""
+    other = [r["other_cores"] for rs in runs.values() for r in rs]
+    return (
+        f"other processes used {statistics.median(other):.2f} of {os.cpu_count()} cores "
+        f"(min {min(other):.2f}, max {max(other):.2f}); 1-min load average now {os.getloadavg()[0]:.1f}"
+    )
 
 
 if __name__ == "__main__":

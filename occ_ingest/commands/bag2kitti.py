@@ -73,6 +73,9 @@ def bag2kitti(
     - times.txt (seconds from the first pair), poses.txt (from an Odometry topic + TF), manifest.json
     - with --depth: depth/NNNNNN.png (uint16 mm) and DIR/sequences_<name>_lidar/<seq>/NNNNNN.bin
       (float32 x, y, z, 1 in the Tr frame, inside the occupancy volume)
+
+    With --rerun FILE.rrd every written frame is also logged to Rerun (left PNG as written, pinhole,
+    depth, poses); the .rrd appears when the conversion has finished.
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 

@@ -55,6 +55,7 @@ def zed2kitti(
 
     Live mode shows the frame rate and stops at --frames / --duration or on Ctrl-C after finishing
     the frame being written; a second Ctrl-C aborts and removes the partial output.
+    With --rerun FILE.rrd every written frame is also logged to Rerun (complete after Ctrl-C too).
     """
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
 
