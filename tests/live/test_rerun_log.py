@@ -4,6 +4,9 @@ conversion output unchanged by logging."""
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -123,6 +126,29 @@ def test_zed2kitti_rerun_complete_after_ctrl_c(tmp_path: Path, euroc: tuple[Euro
         blob = content.column(f"{CAM}/image", i, "EncodedImage:blob")[0]
         assert bytes(blob) == (seq / "image_2" / f"{i:06d}.png").read_bytes()
     assert list_frames(seq) == ["000000", "000001"]
+
+
+def test_zed2kitti_cli_rerun_file_verifies(
+    tmp_path: Path,
+    euroc: tuple[EurocCam, EurocCam],
+    run_cli,  # type: ignore[no-untyped-def]
+) -> None:
+    left, right = (c.cropped(40, 52, 672, 376) for c in euroc)
+    video = write_video(tmp_path / "zed.avi", left, right)
+    conf = write_conf(tmp_path / "SN000.conf", left, right)
+    rrd = tmp_path / "zed.rrd"
+    code, _, err = run_cli(
+        "zed2kitti", video, "--calib", conf, "--out", tmp_path / "out", "--frames", "2", "--rerun", rrd
+    )
+    assert code == 0 and f"wrote {rrd}" in err
+    assert read_rrd(rrd).frames(f"{CAM}/image") == [0, 1]
+    rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not Path(rerun).exists():
+        pytest.skip("rerun CLI not installed")
+    proc = subprocess.run(
+        [rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
 
 
 def test_rerun_target_errors(
