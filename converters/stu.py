@@ -9,9 +9,11 @@ Input (SemanticKITTI layout): ``ROOT/<seq>/velodyne/NNNNNN.bin``, optional ``lab
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import re
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -121,7 +123,7 @@ class FrameStats:
 
 @dataclass
 class StuResult:
-    """What a conversion did."""
+    """What a conversion did (``seconds``: wall time per stage)."""
 
     out_dir: Path
     frames: list[FrameStats]
@@ -131,6 +133,22 @@ class StuResult:
     pose_jumps: list[PoseJump]
     nonfinite_points: int
     notes: list[str]
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+class StageTimer:
+    """Accumulated wall time per named stage (``with timer("visibility"): ...``)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, stage: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - start
 
 
 def find_sequences(root: Path) -> dict[str, Path]:
@@ -188,9 +206,11 @@ def open_sequence(root: Path, name: str, camera_config: Path | None = None) -> S
                 raise InputError(
                     f"{path / 'labels' / f'{index:06d}.label'}: missing (one label file per scan)"
                 )
-            n_labels, n_points = label.stat().st_size // 4, scan_point_count(scan)
-            if label.stat().st_size % 4 or n_labels != n_points:
-                raise FormatError(f"{label}: {n_labels} labels, expected {n_points} (one uint32 per point)")
+            size, n_points = label.stat().st_size, scan_point_count(scan)
+            if size % 4:
+                raise FormatError(f"{label}: size {size} bytes is not a multiple of 4 (one uint32 per point)")
+            if size // 4 != n_points:
+                raise FormatError(f"{label}: {size // 4} labels, expected {n_points} (one uint32 per point)")
         labels = tuple(label_files[i] for i in range(len(scan_paths)))
     images = tuple(
         p if (p := path / IMAGE_FOLDER / f"{i:06d}.png").is_file() else None for i in range(len(scan_paths))
@@ -229,7 +249,8 @@ def output_frames(n_scans: int, stride: int, frames: tuple[int, int] | None) -> 
 @dataclass
 class _Scan:
     points: NDArray[np.float32]  # (M, 3) gated, LiDAR frame
-    labels: NDArray[np.uint16]  # (M,) raw semantic ids
+    label_values: NDArray[np.int64]  # (L,) distinct raw semantic ids of the gated points, sorted
+    label_index: NDArray[np.int64]  # (M,) index of each point's raw id in label_values
     n_raw: int
     labelled: bool  # any raw point with a label > 0 (the reference's frame test)
 
@@ -237,15 +258,19 @@ class _Scan:
 class _ScanCache:
     """Sliding window of gated scans: each scan is read and filtered once."""
 
-    def __init__(self, sequence: StuSequence, scan_filter: ScanFilter) -> None:
+    def __init__(
+        self, sequence: StuSequence, scan_filter: ScanFilter, timer: StageTimer | None = None
+    ) -> None:
         self.sequence = sequence
         self.scan_filter = scan_filter
+        self.timer = timer or StageTimer()
         self._cache: dict[int, _Scan] = {}
         self._nonfinite: dict[int, int] = {}
 
     def get(self, index: int) -> _Scan:
         if index not in self._cache:
-            self._cache[index] = self._load(index)
+            with self.timer("read"):
+                self._cache[index] = self._load(index)
         return self._cache[index]
 
     def evict_before(self, index: int) -> None:
@@ -273,9 +298,11 @@ class _ScanCache:
         keep = finite.copy()
         keep[finite] = self.scan_filter.keep(raw[finite])
         self._nonfinite[index] = int((~finite).sum())
+        values, inverse = np.unique(labels[keep], return_inverse=True)
         return _Scan(
             points=np.ascontiguousarray(raw[keep, :3]),
-            labels=labels[keep],
+            label_values=values.astype(np.int64),
+            label_index=inverse.astype(np.int64).reshape(-1),
             n_raw=len(raw),
             labelled=bool(np.any(labels > 0)),
         )
@@ -331,7 +358,10 @@ def load_or_estimate_poses(
     poses = []
     for index in range(n_needed):
         raw = read_scan(sequence.scans[index])
-        poses.append(odometry.register(raw[np.all(np.isfinite(raw[:, :3]), axis=1)]))
+        try:
+            poses.append(odometry.register(raw[np.all(np.isfinite(raw[:, :3]), axis=1)]))
+        except InputError as err:  # name the scan file in the one-line message
+            raise InputError(f"{sequence.scans[index]}: {err}") from err
         if on_scan is not None:
             on_scan(index)
     return np.stack(poses), "kiss-icp"
@@ -355,6 +385,7 @@ def voxelize_frame(
     cache: _ScanCache,
     poses: NDArray[np.float64],
     config: StuConfig,
+    timer: StageTimer | None = None,
 ) -> tuple[NDArray[np.bool_], NDArray[np.uint16], NDArray[np.bool_], NDArray[np.bool_]]:
     """Voxel grids of one output frame.
 
@@ -370,24 +401,32 @@ def voxelize_frame(
         ``.invalid`` bool grids.
     """
     grid = config.grid
+    timer = timer or StageTimer()
     T_frame_world = np.linalg.inv(poses[frame])
-    current = cache.get(frame)
-    label_values = np.unique(np.concatenate([np.unique(cache.get(s).labels) for s in window]))
-    current_vote = VoxelVote(grid, np.unique(current.labels))
-    current_vote.add(current.points, current.labels, np.eye(4))
-    aggregated = VoxelVote(grid, label_values)
     for scan_index in window:
-        scan = cache.get(scan_index)
-        aggregated.add(scan.points, scan.labels, T_frame_world @ poses[scan_index])
-    if config.bin_occupancy == "label":
-        bin_grid = current_vote.majority_labels() != 0
-    else:
-        bin_grid = current_vote.occupied()
-    occupied = aggregated.occupied()
-    future = window[1:] or [frame]
-    origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in [frame, *future]])
-    occluded, invalid = occluded_and_invalid(occupied, origins, grid, mode=config.visibility)
-    return bin_grid, aggregated.majority_labels(), occluded, invalid
+        cache.get(scan_index)
+    current = cache.get(frame)
+    with timer("aggregate"):
+        current_vote = VoxelVote(grid, current.label_values)
+        current_vote.add(current.points, current.label_index, np.eye(4))
+        aggregated = VoxelVote(grid, np.unique(np.concatenate([cache.get(s).label_values for s in window])))
+        for scan_index in window:
+            scan = cache.get(scan_index)
+            # Map the scan's own label indices onto the window's label values.
+            to_window = aggregated.label_index(scan.label_values)
+            aggregated.add(scan.points, to_window[scan.label_index], T_frame_world @ poses[scan_index])
+        if config.bin_occupancy == "label":
+            bin_grid = current_vote.majority_labels() != 0
+        else:
+            bin_grid = current_vote.occupied()
+        occupied = aggregated.occupied()
+        future = window[1:] or [frame]
+        origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in [frame, *future]])
+    with timer("visibility"):
+        occluded, invalid = occluded_and_invalid(occupied, origins, grid, mode=config.visibility)
+    with timer("aggregate"):
+        labels = aggregated.majority_labels()
+    return bin_grid, labels, occluded, invalid
 
 
 def _write_frame(
@@ -424,30 +463,37 @@ def _stats_from_files(
     )
 
 
-def _undistorted_images(
-    sequence: StuSequence, frames: list[int], out_seq: Path, config: StuConfig, force: bool
-) -> Iterator[int]:
-    """Write undistorted front-camera images of the output frames; yields each frame written."""
-    if sequence.camera_config is None or not any(sequence.images[f] for f in frames):
-        return
-    import cv2
+class _FrontImages:
+    """Undistorted front-camera images of the output frames (``image/port_a_cam_0/NNNNNN.png``)."""
 
-    from calib.stu import load_stu_camera
+    def __init__(self, sequence: StuSequence, out_seq: Path, camera: str) -> None:
+        self.sequence = sequence
+        self.folder = out_seq / "image" / IMAGE_FOLDER
+        self._camera = None
+        if sequence.camera_config is not None and any(sequence.images):
+            from calib.stu import load_stu_camera
 
-    camera = load_stu_camera(sequence.camera_config, config.camera)
-    for frame in frames:
-        source = sequence.images[frame]
-        target = out_seq / "image" / IMAGE_FOLDER / f"{frame:06d}.png"
-        if source is None or (target.exists() and not force):
-            continue
+            self._camera = load_stu_camera(sequence.camera_config, camera)
+
+    def write(self, frame: int, force: bool) -> bytes | None:
+        """Write frame ``frame``'s undistorted PNG (unless it exists); return its bytes, or None."""
+        source = self.sequence.images[frame]
+        if self._camera is None or source is None:
+            return None
+        import cv2
+
+        target = self.folder / f"{frame:06d}.png"
+        if target.exists() and not force:
+            return target.read_bytes()
         image = cv2.imread(str(source), cv2.IMREAD_UNCHANGED)
         if image is None:
             raise FormatError(f"{source}: not a readable PNG image")
-        ok, encoded = cv2.imencode(".png", camera.undistort(image))
+        ok, encoded = cv2.imencode(".png", self._camera.undistort(image), [cv2.IMWRITE_PNG_COMPRESSION, 1])
         if not ok:  # pragma: no cover - OpenCV failure
             raise FormatError(f"{target}: PNG encoding failed")
-        atomic.write_bytes(target, encoded.tobytes())
-        yield frame
+        data = encoded.tobytes()
+        atomic.write_bytes(target, data)
+        return data
 
 
 def _check_existing(out_seq: Path, digest: str, force: bool) -> bool:
@@ -516,16 +562,18 @@ def convert_sequence(
     resume = _check_existing(out_seq, digest, force) and not force
     notes: list[str] = []
     calib = _resolve_calib(sequence, config, notes)
-    cache = _ScanCache(sequence, config.scan_filter)
+    timer = StageTimer()
+    cache = _ScanCache(sequence, config.scan_filter, timer)
     n_needed = min(n_scans, frames[-1] + config.future + 1)
 
     def report(stage: str, done: int, total: int) -> None:
         if progress is not None:
             progress(stage, done, total)
 
-    poses, pose_source = load_or_estimate_poses(
-        sequence, config, n_needed, lambda i: report("odometry", i + 1, n_needed)
-    )
+    with timer("odometry"):
+        poses, pose_source = load_or_estimate_poses(
+            sequence, config, n_needed, lambda i: report("odometry", i + 1, n_needed)
+        )
     times = read_times(sequence.times_file) if sequence.times_file is not None else None
     if times is not None and len(times) != n_scans:
         raise FormatError(f"{sequence.times_file}: {len(times)} times, expected {n_scans} (one per scan)")
@@ -533,6 +581,17 @@ def convert_sequence(
         poses, None if times is None else times[: len(poses)], config.odometry.max_speed
     )
 
+    images = _FrontImages(sequence, out_seq, config.camera)
+    if not resume:
+        # Record the config before the first frame, so that an interrupted run resumes (not refused).
+        stub = build_manifest(
+            command="occ-ingest stu",
+            config={"config": config, "inputs": inputs},
+            inputs=inputs,
+            complete=False,
+        )
+        stub["config_digest"] = digest
+        atomic.write_text(out_seq / "manifest.json", _dumps(stub))
     stats: list[FrameStats] = []
     skipped_unlabelled: list[int] = []
     written = reused = 0
@@ -542,6 +601,7 @@ def convert_sequence(
         if resume and all(p.exists() for p in paths.values()):
             current = cache.get(frame)
             stats.append(_stats_from_files(frame, paths, current.n_raw, len(window), config.grid))
+            images.write(frame, False)  # an interrupted run may have stopped before the image
             reused += 1
         else:
             cache.evict_before(frame)
@@ -549,8 +609,9 @@ def convert_sequence(
                 skipped_unlabelled.append(frame)
                 report("voxelize", done + 1, len(frames))
                 continue
-            grids = voxelize_frame(frame, window, cache, poses, config)
-            _write_frame(paths, grids, label_map, config.grid)
+            grids = voxelize_frame(frame, window, cache, poses, config, timer)
+            with timer("write"):
+                _write_frame(paths, grids, label_map, config.grid)
             written += 1
             _, labels, occluded, invalid = grids
             stats.append(
@@ -563,14 +624,17 @@ def convert_sequence(
                     invalid=int(np.count_nonzero(invalid)),
                 )
             )
+            with timer("images"):
+                image = images.write(frame, force)
             if recorder is not None:
-                recorder.log_voxel_frame(frame, labels, invalid, occluded, poses[frame])
+                time_s = None if times is None else float(times[frame] - times[0])
+                recorder.log_voxel_frame(
+                    frame, labels, invalid, occluded, poses[frame], image=image, calib=calib, time_s=time_s
+                )
         report("voxelize", done + 1, len(frames))
-    for i, _frame in enumerate(_undistorted_images(sequence, frames, out_seq, config, force)):
-        report("images", i + 1, len(frames))
 
     nonfinite = cache.nonfinite_points(n_needed)
-    if written or not resume or not (out_seq / "manifest.json").exists():
+    if written or not resume or (read_manifest(out_seq / "manifest.json") or {}).get("complete") is False:
         write_calib(out_seq / "calib.txt", calib)
         Tr = calib.T_cam_lidar
         write_poses(out_seq / "poses.txt", Tr @ poses @ np.linalg.inv(Tr))
@@ -580,6 +644,7 @@ def convert_sequence(
             command="occ-ingest stu",
             config={"config": config, "inputs": inputs},
             inputs=inputs,
+            complete=True,
             label_map=label_map.name,
             pose_source=pose_source,
             poses_written=len(poses),
@@ -588,6 +653,7 @@ def convert_sequence(
             nonfinite_points_dropped=nonfinite,
             frames_skipped_unlabelled=skipped_unlabelled,
             frames=[dataclasses.asdict(s) for s in stats],
+            seconds_per_stage={k: round(v, 3) for k, v in timer.seconds.items()},
         )
         manifest["config_digest"] = digest
         atomic.write_text(out_seq / "manifest.json", _dumps(manifest))
@@ -600,6 +666,7 @@ def convert_sequence(
         pose_jumps=jumps,
         nonfinite_points=nonfinite,
         notes=notes,
+        seconds=dict(timer.seconds),
     )
 
 
