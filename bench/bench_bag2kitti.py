@@ -200,6 +200,7 @@ def main() -> None:
                 runs[mode].append(measure(mode, bag, work))
             ratios.append(runs["naive"][-1]["seconds"] / runs["ours-2"][-1]["seconds"])
         rate = {m: statistics.median(r["pairs"] / r["seconds"] for r in runs[m]) for m in modes}
+        best = {m: max(r["pairs"] / r["seconds"] for r in runs[m]) for m in modes}
         steady = {m: statistics.median(r["steady"] for r in runs[m]) for m in modes}
         startup = {m: statistics.median(r["startup_s"] for r in runs[m]) for m in modes}
         peak = {m: max(r["peak_mb"] for r in runs[m]) for m in modes}
@@ -221,7 +222,11 @@ def main() -> None:
             f"per-round ratios {', '.join(f'{r:.2f}' for r in ratios)} "
             f"(median {statistics.median(ratios):.2f})"
         )
-        print(f"after start-up: {steady['ours-2'] / steady['naive']:.2f}x")
+        print(f"after start-up: {steady['ours-2'] / steady['naive']:.2f}x (ratio of medians)")
+        print(
+            f"best runs (least disturbed by other processes): bag2kitti {best['ours-2']:.2f}, naive "
+            f"{best['naive']:.2f} pairs/s: {best['ours-2'] / best['naive']:.2f}x"
+        )
         print(f"machine load: {describe_load(runs)}")
         if args.long:
             long_bag = work / "long.bag"
