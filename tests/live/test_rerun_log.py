@@ -115,7 +115,13 @@ def test_zed2kitti_rerun_complete_after_ctrl_c(tmp_path: Path, euroc: tuple[Euro
 
     rrd = tmp_path / "live.rrd"
     result = convert_zed(
-        str(video), conf, tmp_path / "zed", Zed2KittiConfig(), stop=stop, progress=progress, rerun=rrd
+        str(video),
+        conf,
+        tmp_path / "zed",
+        Zed2KittiConfig(workers=0),
+        stop=stop,
+        progress=progress,
+        rerun=rrd,
     )
     assert result.stopped_by == "Ctrl-C" and result.frames == 2
     content = read_rrd(rrd)
