@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -53,18 +54,17 @@ def frame_name(index: int) -> str:
     return f"{index:06d}"
 
 
-def encode_png(image: NDArray[Any], compression: int = 1) -> bytes:
-    """PNG bytes of an 8-bit (H, W[, 3]) BGR/mono or uint16 (H, W) image.
+def png_params(compression: int = 1) -> list[int]:
+    """OpenCV PNG writer parameters of every image written: zlib level ``compression``, default
+    zlib strategy, SUB row filter. OpenCV's own default (no parameters: level 1, Z_RLE strategy,
+    SUB filter) is slower and larger: a 1280 x 720 colour frame takes ~34 ms / ~800 kB here
+    against ~40 ms / ~1.07 MB."""
+    return [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
 
-    zlib level ``compression`` with the SUB row filter: on OpenCV 5 this is as fast as the default
-    and about 15 % smaller (1280 x 720 frames: ~30 ms, ~540 kB)."""
-    params = [
-        cv2.IMWRITE_PNG_COMPRESSION,
-        int(compression),
-        cv2.IMWRITE_PNG_FILTER,
-        cv2.IMWRITE_PNG_FILTER_SUB,
-    ]
-    ok, buffer = cv2.imencode(".png", image, params)
+
+def encode_png(image: NDArray[Any], compression: int = 1) -> bytes:
+    """PNG bytes (see :func:`png_params`) of an 8-bit (H, W[, 3]) BGR/mono or uint16 (H, W) image."""
+    ok, buffer = cv2.imencode(".png", image, png_params(compression))
     if not ok:
         raise FormatError(f"PNG encoding failed for an image of shape {image.shape} {image.dtype}")
     return buffer.tobytes()
@@ -132,6 +132,24 @@ def check_output(root: Path, seq: str, config: Any, inputs: dict[str, Any], forc
     )
 
 
+@dataclass(frozen=True, eq=False)
+class WrittenFrame:
+    """What :meth:`KittiStereoWriter.write_frame` wrote (for logging, e.g. to Rerun).
+
+    Attributes:
+        index: frame number.
+        left_png, right_png: the encoded ``image_2`` / ``image_3`` PNG bytes.
+        depth_mm: (H, W) uint16 depth in millimetres (0 invalid) as in ``depth/``, or None.
+        points: (N, 4) float32 pseudo-LiDAR scan (x, y, z, 1 in the Tr frame), or None.
+    """
+
+    index: int
+    left_png: bytes
+    right_png: bytes
+    depth_mm: NDArray[np.uint16] | None = None
+    points: NDArray[np.float32] | None = None
+
+
 class KittiStereoWriter:
     """Write one KITTI stereo sequence; frames may be written from several threads at once.
 
@@ -177,14 +195,17 @@ class KittiStereoWriter:
         right: NDArray[np.uint8],
         depth_m: NDArray[np.floating] | None = None,
         points: NDArray[np.floating] | None = None,
-    ) -> None:
+    ) -> WrittenFrame:
         """Write frame ``index``: rectified left/right (8-bit BGR or mono), optional depth (metres,
-        camera 2 pixels) and pseudo-LiDAR points (N, 3 or 4) in the Tr frame."""
+        camera 2 pixels) and pseudo-LiDAR points (N, 3 or 4) in the Tr frame; returns what was written."""
         name = frame_name(index)
+        depth_mm = None
+        scan = None
         if depth_m is not None:
             depth_dir = self.stage_seq / "depth"
             depth_dir.mkdir(exist_ok=True)
-            atomic.write_bytes(depth_dir / f"{name}.png", encode_png(depth_to_png_mm(depth_m), 1))
+            depth_mm = depth_to_png_mm(depth_m)
+            atomic.write_bytes(depth_dir / f"{name}.png", encode_png(depth_mm, 1))
         if points is not None:
             if self.stage_lidar is None:
                 raise ValueError("pseudo-LiDAR points given but the writer has no lidar_name")
@@ -192,10 +213,11 @@ class KittiStereoWriter:
             scan = np.ones((pts.shape[0], 4), dtype=np.float32)
             scan[:, :3] = pts[:, :3]
             write_scan(self.stage_lidar / f"{name}.bin", scan)
-        atomic.write_bytes(
-            self.stage_seq / "image_3" / f"{name}.png", encode_png(right, self.png_compression)
-        )
-        atomic.write_bytes(self.stage_seq / "image_2" / f"{name}.png", encode_png(left, self.png_compression))
+        right_png = encode_png(right, self.png_compression)
+        atomic.write_bytes(self.stage_seq / "image_3" / f"{name}.png", right_png)
+        left_png = encode_png(left, self.png_compression)
+        atomic.write_bytes(self.stage_seq / "image_2" / f"{name}.png", left_png)
+        return WrittenFrame(index, left_png, right_png, depth_mm, scan)
 
     def commit(
         self,
