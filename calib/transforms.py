@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from occ_ingest.errors import CalibrationError
 
@@ -32,11 +31,15 @@ def quat_to_matrix(x: float, y: float, z: float, w: float, source: str = "transf
     norm = float(np.linalg.norm(q))
     if not np.isfinite(norm) or norm < 1e-9:
         raise CalibrationError(f"{source}: rotation quaternion {q.tolist()} is zero or not finite")
+    from scipy.spatial.transform import Rotation  # scipy costs ~0.3 s at import; only some paths need it
+
     return np.asarray(Rotation.from_quat(q / norm).as_matrix(), np.float64)
 
 
 def matrix_to_quat(R: NDArray[np.floating]) -> F64:
     """Quaternion (x, y, z, w) of a rotation (3, 3), w >= 0."""
+    from scipy.spatial.transform import Rotation
+
     q = np.asarray(Rotation.from_matrix(np.asarray(R, np.float64)).as_quat(), np.float64)
     return -q if q[3] < 0 else q
 
