@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.kitti import KittiCalib, read_calib
+from calib.stu import StuCamera, load_stu_camera
 from occ_ingest import imagecodec
 from occ_ingest.errors import ConfigError, InputError
 from occ_ingest.formats.poses import read_poses
@@ -91,6 +92,7 @@ class ViewSource:
     lidar_dir: Path | None = None
     grid: VoxelGridSpec = SEMANTIC_KITTI_GRID
     notes: tuple[str, ...] = field(default=())
+    camera: StuCamera | None = None  # raw STU images are distorted: undistorted to ``calib.P0`` on load
 
     def describe(self) -> str:
         """Markdown summary (layout, folders, label map, frame count) for the recording."""
@@ -257,6 +259,7 @@ def open_source(
     times = read_times(seq_dir / "times.txt") if (seq_dir / "times.txt").is_file() else None
 
     labels_dir = image_dir = right_dir = depth_dir = lidar_dir = None
+    camera = None
     if layout == "vaa-stu":
         available = set()
         for suffix in (".label", ".bin", ".invalid", ".occluded"):
@@ -269,6 +272,14 @@ def open_source(
     elif layout == "raw":
         available = set(_stems(seq_dir / "velodyne", (".bin",)))
         image_dir = _first_image_dir(seq_dir / STU_CAMERA, seq_dir / "image_2")
+        camera_config = next(
+            (d for d in (seq_dir / "camera_config", seq_dir.parent / "camera_config") if d.is_dir()), None
+        )
+        if image_dir is not None and image_dir.name == STU_CAMERA and camera_config is not None:
+            camera = load_stu_camera(camera_config, STU_CAMERA)
+            if calib is None:
+                calib = KittiCalib.from_camera(camera.P0, camera.T_cam_lidar)
+            notes.append(f"{image_dir}: raw images undistorted with {camera_config} for display")
         if image_dir is not None and calib is None:
             notes.append(f"{seq_dir}: images not shown: no calib.txt to place the camera")
             image_dir = None
@@ -314,6 +325,7 @@ def open_source(
         lidar_dir=lidar_dir,
         grid=grid,
         notes=tuple(notes),
+        camera=camera,
     )
 
 
@@ -369,6 +381,9 @@ def iter_frames(source: ViewSource) -> Iterator[ViewFrame]:
             "T_world_cam": _row(source.poses_cam, index),
             "image": _image_bytes(source.image_dir, index),
         }
+        if source.camera is not None and kwargs["image"] is not None:
+            raw = imagecodec.decode(kwargs["image"])  # type: ignore[arg-type]
+            kwargs["image"] = imagecodec.encode_jpeg(source.camera.undistort(raw), 95)
         if source.layout == "vaa-stu":
             kwargs.update(_read_voxels(source, index))
         scan_path = source.seq_dir / "velodyne" / f"{index:06d}.bin"
