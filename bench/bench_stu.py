@@ -80,9 +80,9 @@ def visibility_ratio(root: Path) -> tuple[float, float]:
     vote = VoxelVote(config.grid, np.unique(np.concatenate([cache.get(s).label_values for s in window])))
     for s in window:
         scan = cache.get(s)
-        vote.add(scan.points, vote.label_index(scan.label_values)[scan.label_index], poses[s])
+        vote.add(scan.points, scan.label_values, scan.label_index, poses[s])
     origins = poses[window, :3, 3]
-    occupied = vote.occupied()
+    occupied, _ = vote.result()
     occluded_and_invalid(occupied, origins[:2], config.grid)  # compile
     occluded_and_invalid(occupied, origins[:2], config.grid, mode="exact")
     started = time.perf_counter()

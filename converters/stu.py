@@ -250,7 +250,7 @@ def output_frames(n_scans: int, stride: int, frames: tuple[int, int] | None) -> 
 class _Scan:
     points: NDArray[np.float32]  # (M, 3) gated, LiDAR frame
     label_values: NDArray[np.int64]  # (L,) distinct raw semantic ids of the gated points, sorted
-    label_index: NDArray[np.int64]  # (M,) index of each point's raw id in label_values
+    label_index: NDArray[np.int8] | NDArray[np.int16]  # (M,) index of each point's raw id in label_values
     n_raw: int
     labelled: bool  # any raw point with a label > 0 (the reference's frame test)
 
@@ -302,7 +302,7 @@ class _ScanCache:
         return _Scan(
             points=np.ascontiguousarray(raw[keep, :3]),
             label_values=values.astype(np.int64),
-            label_index=inverse.astype(np.int64).reshape(-1),
+            label_index=inverse.astype(np.int8 if values.size < 128 else np.int16).reshape(-1),
             n_raw=len(raw),
             labelled=bool(np.any(labels > 0)),
         )
@@ -408,24 +408,21 @@ def voxelize_frame(
     current = cache.get(frame)
     with timer("aggregate"):
         current_vote = VoxelVote(grid, current.label_values)
-        current_vote.add(current.points, current.label_index, np.eye(4))
+        current_vote.add(current.points, current.label_values, current.label_index, np.eye(4))
+        current_occupied, current_labels = current_vote.result()
+        bin_grid = current_labels != 0 if config.bin_occupancy == "label" else current_occupied
+        del current_vote
         aggregated = VoxelVote(grid, np.unique(np.concatenate([cache.get(s).label_values for s in window])))
         for scan_index in window:
             scan = cache.get(scan_index)
-            # Map the scan's own label indices onto the window's label values.
-            to_window = aggregated.label_index(scan.label_values)
-            aggregated.add(scan.points, to_window[scan.label_index], T_frame_world @ poses[scan_index])
-        if config.bin_occupancy == "label":
-            bin_grid = current_vote.majority_labels() != 0
-        else:
-            bin_grid = current_vote.occupied()
-        occupied = aggregated.occupied()
+            aggregated.add(
+                scan.points, scan.label_values, scan.label_index, T_frame_world @ poses[scan_index]
+            )
+        occupied, labels = aggregated.result()
         future = window[1:] or [frame]
         origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in [frame, *future]])
     with timer("visibility"):
         occluded, invalid = occluded_and_invalid(occupied, origins, grid, mode=config.visibility)
-    with timer("aggregate"):
-        labels = aggregated.majority_labels()
     return bin_grid, labels, occluded, invalid
 
 

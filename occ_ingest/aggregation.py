@@ -53,14 +53,19 @@ class ScanFilter:
 
 @nb.njit(cache=True)
 def _accumulate(
-    counts: NDArray[np.int32],
+    counts: NDArray[np.uint16],
     points: NDArray[np.float32],
-    label_index: NDArray[np.int64],
+    local_index: NDArray[np.integer],
+    to_vote: NDArray[np.int64],
     transform: NDArray[np.float64],
     min_corner: NDArray[np.float64],
     voxel_size: float,
 ) -> None:
-    """Add each point, moved by ``transform`` (4, 4), to counts[x, y, z, label_index]."""
+    """Add each point, moved by ``transform`` (4, 4), to counts[x, y, z, to_vote[local_index]].
+
+    Counts saturate at 65535 (a voxel sees far fewer points in practice; saturation would only
+    matter for a tie of two saturated labels).
+    """
     nx, ny, nz, _ = counts.shape
     inv = 1.0 / voxel_size
     for i in range(points.shape[0]):
@@ -73,14 +78,37 @@ def _accumulate(
         fz = np.floor((qz - min_corner[2]) * inv)
         if fx < 0 or fy < 0 or fz < 0 or fx >= nx or fy >= ny or fz >= nz:
             continue
-        counts[int(fx), int(fy), int(fz), label_index[i]] += 1
+        slot = to_vote[local_index[i]]
+        if counts[int(fx), int(fy), int(fz), slot] < 65535:
+            counts[int(fx), int(fy), int(fz), slot] += 1
+
+
+@nb.njit(cache=True)
+def _majority(
+    counts: NDArray[np.uint16], values: NDArray[np.int64]
+) -> tuple[NDArray[np.bool_], NDArray[np.uint16]]:
+    """Occupancy (any count) and majority raw id (strictly largest count, first = smallest id)."""
+    nx, ny, nz, n_labels = counts.shape
+    occupied = np.zeros((nx, ny, nz), dtype=np.bool_)
+    labels = np.zeros((nx, ny, nz), dtype=np.uint16)
+    for x in range(nx):
+        for y in range(ny):
+            for z in range(nz):
+                best, best_count = 0, 0
+                for k in range(n_labels):
+                    if counts[x, y, z, k] > best_count:
+                        best, best_count = k, counts[x, y, z, k]
+                if best_count > 0:
+                    occupied[x, y, z] = True
+                    labels[x, y, z] = values[best]
+    return occupied, labels
 
 
 class VoxelVote:
     """Per-voxel label histograms of one output frame.
 
     Labels are raw semantic ids; ``label_values`` lists the distinct ids that may occur (sorted), so
-    the histogram is a dense (X, Y, Z, L) count array.
+    the histogram is a dense (X, Y, Z, L) uint16 count array.
     """
 
     def __init__(self, grid: VoxelGridSpec, label_values: NDArray[np.integer]) -> None:
@@ -89,12 +117,13 @@ class VoxelVote:
             values = np.zeros(1, dtype=np.int64)
         self.grid = grid
         self.label_values = values
-        self.counts = np.zeros((*grid.dims, values.size), dtype=np.int32)
+        self.counts = np.zeros((*grid.dims, values.size), dtype=np.uint16)
         self._min = np.asarray(grid.min_corner, dtype=np.float64)
 
     def add(
         self,
         points: NDArray[np.floating],
+        label_values: NDArray[np.integer],
         label_index: NDArray[np.integer],
         T_grid_scan: NDArray[np.floating],
     ) -> None:
@@ -102,17 +131,20 @@ class VoxelVote:
 
         Args:
             points: (N, >=3) gated points in the scan's LiDAR frame, metres.
-            label_index: (N,) index of each point's raw id in ``label_values``
-                (see :meth:`label_index`).
+            label_values: (L_s,) the scan's distinct raw ids (each must be among the vote's).
+            label_index: (N,) index of each point's raw id in ``label_values`` (as from
+                ``np.unique(labels, return_inverse=True)``).
             T_grid_scan: (4, 4) transform from the scan frame into the grid frame.
         """
-        index = np.asarray(label_index, dtype=np.int64)
-        if index.size and (index.min() < 0 or index.max() >= self.label_values.size):
-            raise ConfigError("label index out of range of the vote's label values")
+        values = np.asarray(label_values, dtype=np.int64)
+        index = np.asarray(label_index)
+        if index.size and (index.min() < 0 or index.max() >= values.size):
+            raise ConfigError("label index out of range of the scan's label values")
         _accumulate(
             self.counts,
             np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32),
             index,
+            self.label_index(values),
             np.ascontiguousarray(T_grid_scan, dtype=np.float64),
             self._min,
             float(self.grid.voxel_size),
@@ -126,11 +158,7 @@ class VoxelVote:
             raise ConfigError("a label is missing from the vote's label values")
         return index
 
-    def occupied(self) -> NDArray[np.bool_]:
-        """(X, Y, Z) voxels holding at least one point."""
-        return np.asarray(self.counts.any(axis=-1), dtype=bool)
-
-    def majority_labels(self) -> NDArray[np.uint16]:
-        """(X, Y, Z) majority raw id per voxel, ties to the smaller id, empty voxels 0."""
-        winner = self.label_values[np.argmax(self.counts, axis=-1)]
-        return np.where(self.occupied(), winner, 0).astype(np.uint16)
+    def result(self) -> tuple[NDArray[np.bool_], NDArray[np.uint16]]:
+        """(X, Y, Z) occupancy (voxels holding any point) and majority raw id per voxel (ties to the
+        smaller id, empty voxels 0)."""
+        return _majority(self.counts, self.label_values)
