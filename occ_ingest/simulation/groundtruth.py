@@ -3,7 +3,10 @@
 A voxel is occupied when a scene surface passes through it. The surfaces are sampled once on a
 regular lattice per triangle (``spacing`` metres, default 0.07 = a third of a voxel), the samples
 near the trajectory are kept, and per scan they are moved into the LiDAR frame and binned.
-Values: 0 empty, 1 inlier surface, 2 anomaly surface (anomaly wins in a shared voxel).
+Values: 0 empty, 1 inlier surface, 2 anomaly surface. A voxel holding both takes the label of the
+majority of its surface samples (about its surface area), a tie going to the smaller id (1): the
+rule of the voxelizer (majority label of the points per voxel), so that the oracle compares like
+with like (e.g. the bottom voxels of an object lying on the road, mostly road surface, are 1).
 A surface that only clips a voxel corner by less than about the spacing can be missed.
 
 On disk (reader and writer below): ``<seq>/ground_truth/occupancy/NNNNNN.npz``, a compressed numpy
@@ -103,8 +106,13 @@ def _bin_points(
     offset: NDArray[np.float64],
     dims: NDArray[np.int64],
     out: NDArray[np.uint8],
+    vote: NDArray[np.int32],
 ) -> None:  # pragma: no cover - compiled
-    """Voxel index i_c = floor(sum_j scale[c, j] * p_j - offset[c]) of each point; mark occupied."""
+    """Voxel index i_c = floor(sum_j scale[c, j] * p_j - offset[c]) of each point; mark occupied.
+
+    ``vote`` (flat, zeros) counts anomaly minus inlier samples per voxel; a voxel is 2 while its
+    anomaly samples outnumber its inlier samples, else 1 (a tie goes to the smaller id, 1).
+    """
     nx, ny, nz = dims[0], dims[1], dims[2]
     a00, a01, a02 = scale[0, 0], scale[0, 1], scale[0, 2]
     a10, a11, a12 = scale[1, 0], scale[1, 1], scale[1, 2]
@@ -121,10 +129,8 @@ def _bin_points(
             if fx < 0 or fx >= nx or fy < 0 or fy >= ny or fz < 0 or fz >= nz:
                 continue
             flat = (int(fx) * ny + int(fy)) * nz + int(fz)
-            if labels[k] == 2:
-                out[flat] = 2
-            elif out[flat] == 0:
-                out[flat] = 1
+            vote[flat] += 1 if labels[k] == 2 else -1
+            out[flat] = 2 if vote[flat] > 0 else 1
 
 
 def _near_tiles(
@@ -244,6 +250,8 @@ class SurfaceOccupancy:
     def occupancy(self, T_world_lidar: NDArray[np.floating]) -> NDArray[np.uint8]:
         """uint8 (X, Y, Z) grid in the LiDAR frame of the 4x4 pose: 0 empty, 1 inlier, 2 anomaly.
 
+        A voxel with both kinds of surface samples takes the majority (tie: 1).
+
         Releases the GIL while binning, so scans can be processed in a worker thread.
         """
         pose = np.asarray(T_world_lidar, dtype=np.float64)
@@ -265,6 +273,7 @@ class SurfaceOccupancy:
             offset.astype(np.float64),
             np.asarray(grid.dims, dtype=np.int64),
             out.reshape(-1),
+            np.zeros(out.size, dtype=np.int32),
         )
         return out
 

@@ -2,8 +2,9 @@
 
 Built from :class:`~occ_ingest.simulation.street.Street` coordinates: road with crown, kerbs,
 sidewalks, uneven terrain, irregular building facades (pilasters, recessed doors, plinths,
-balconies, cornices, roof steps), alleys, a back row of buildings, street lights, signs, trees,
-bins, bollards, fences, hedges and parked cars. World frame, metres.
+balconies, cornices, roof steps), continuous frontage (gaps between buildings closed by walls, board
+fences or hedges; front yards), a back row of buildings, street lights, signs, trees, bins,
+bollards and parked cars. World frame, metres.
 """
 
 from __future__ import annotations
@@ -226,33 +227,42 @@ def _rot_x(angle: float) -> NDArray[np.float64]:
 
 
 def _buildings(builder: m.MeshBuilder, street: Street, rng: np.random.Generator) -> None:
+    """Continuous frontage on both sides at the back of the sidewalk, as on urban STU roads.
+
+    Rows of buildings (some set back behind a front yard closed by side walls and a low front
+    wall with a gate); every gap between two buildings is closed along the sidewalk by a solid
+    boundary (a masonry wall with pillars, a board fence with posts or a tall hedge) at least 1.9 m
+    high, so nothing far behind the frontage is in line of sight from the road.
+    """
     for side in (-1, 1):
         s = rng.uniform(0, 6)
         while s < street.length - 8:
             length = rng.uniform(8.0, 26.0)
             s1 = min(s + length, street.length - 1)
             if s1 - s > 4:
-                setback = rng.uniform(0.0, 3.0) if rng.random() < 0.5 else 0.0
-                front = _facade_front(street, s, s1, side) + setback
+                edge = _facade_front(street, s, s1, side)
+                setback = rng.uniform(1.0, 3.0) if rng.random() < 0.35 else 0.0
                 _building(
                     builder,
                     street,
                     rng,
                     s_mid=(s + s1) / 2,
                     length=s1 - s,
-                    front=front,
+                    front=edge + setback,
                     side=side,
                     detailed=True,
                 )
+                if setback > 0:
+                    _front_yard(builder, street, rng, s0=s, s1=s1, edge=edge, setback=setback, side=side)
             gap = 0.0 if rng.random() < 0.45 else rng.uniform(2.0, 9.0)
-            if gap > 3.0:  # alley or yard: a fence or a hedge along the street
-                _fence(
+            if gap > 0:  # passage or yard between buildings: closed along the sidewalk
+                _boundary(
                     builder,
                     street,
                     rng,
-                    s0=s1 + 0.3,
-                    s1=s1 + gap - 0.3,
-                    d=side * (_facade_front(street, s1, s1 + gap, side) + 0.3),
+                    s0=s1 - 0.3,
+                    s1=s1 + gap + 0.3,
+                    d=side * (_facade_front(street, s1, s1 + gap, side) + 0.15),
                 )
             s = s1 + gap
         # Back row: blocks far behind, so that the horizon is closed (as in a city).
@@ -274,27 +284,70 @@ def _buildings(builder: m.MeshBuilder, street: Street, rng: np.random.Generator)
             s = s1 + rng.uniform(1.0, 8.0)
 
 
-def _fence(
+def _front_yard(
+    builder: m.MeshBuilder,
+    street: Street,
+    rng: np.random.Generator,
+    *,
+    s0: float,
+    s1: float,
+    edge: float,
+    setback: float,
+    side: int,
+) -> None:
+    """Side walls (2.0-2.4 m) from the sidewalk to a set-back facade, and a low front wall with a gate."""
+    h = rng.uniform(2.0, 2.4)
+    depth = setback + 0.7  # from the sidewalk edge into the facade's recess
+    for s_end in (s0 + 0.15, s1 - 0.15):
+        builder.add_box(
+            (0.3, depth, h),
+            street.placement(s_end, side * (edge + depth / 2), CURB_HEIGHT + h / 2),
+            "building",
+            reflectivity=0.45,
+        )
+    low = rng.uniform(0.5, 1.1)
+    gate = rng.uniform(1.0, 3.0)
+    gate_at = rng.uniform(s0 + 0.5, max(s0 + 0.5, s1 - 0.5 - gate))
+    for a, b in ((s0 + 0.3, gate_at), (gate_at + gate, s1 - 0.3)):
+        if b - a > 0.3:
+            builder.add_box(
+                (b - a, 0.25, low),
+                street.placement((a + b) / 2, side * (edge + 0.15), CURB_HEIGHT + low / 2),
+                "fence",
+                reflectivity=0.4,
+            )
+
+
+def _boundary(
     builder: m.MeshBuilder, street: Street, rng: np.random.Generator, *, s0: float, s1: float, d: float
 ) -> None:
-    if s1 - s0 < 1.0:
+    """A solid boundary along the sidewalk from s0 to s1 at lateral d: wall, board fence or hedge."""
+    kind = rng.choice(["wall", "fence", "hedge"])
+    mid = (s0 + s1) / 2
+    if kind == "hedge":
+        h = rng.uniform(1.9, 2.8)
+        place = street.placement(mid, d + np.sign(d) * 0.35, CURB_HEIGHT + h / 2)
+        builder.add_box((s1 - s0, 0.9, h), place, "vegetation", reflectivity=0.5)
         return
-    if rng.random() < 0.4:  # hedge
-        h = rng.uniform(0.8, 1.6)
-        place = street.placement((s0 + s1) / 2, d, CURB_HEIGHT + h / 2)
-        builder.add_box((s1 - s0, 0.8, h), place, "vegetation", reflectivity=0.5)
-        return
-    h = rng.uniform(1.0, 1.8)
-    for sp in np.arange(s0, s1 + 1e-6, 2.0):
+    if kind == "wall":
+        h = rng.uniform(1.9, 2.6)
         builder.add_box(
-            (0.08, 0.08, h), street.placement(sp, d, CURB_HEIGHT + h / 2), "fence", reflectivity=0.4
+            (s1 - s0, 0.3, h), street.placement(mid, d, CURB_HEIGHT + h / 2), "building", reflectivity=0.45
         )
-    for z in (0.3, h - 0.1):
+        pillar, spacing, thickness, cls = 0.45, rng.uniform(2.5, 4.0), 0.5, "building"
+    else:
+        h = rng.uniform(1.9, 2.2)
         builder.add_box(
-            (s1 - s0, 0.04, 0.08),
-            street.placement((s0 + s1) / 2, d, CURB_HEIGHT + z),
-            "fence",
-            reflectivity=0.4,
+            (s1 - s0, 0.05, h), street.placement(mid, d, CURB_HEIGHT + h / 2), "fence", reflectivity=0.35
+        )
+        pillar, spacing, thickness, cls = 0.12, rng.uniform(1.8, 2.5), 0.15, "fence"
+    # Pillars or posts on the street side, a little taller than the wall.
+    for sp in np.arange(s0 + 0.3, s1 - 0.2, spacing):
+        builder.add_box(
+            (pillar, thickness, h + 0.15),
+            street.placement(sp, d - np.sign(d) * thickness / 2, CURB_HEIGHT + (h + 0.15) / 2),
+            cls,
+            reflectivity=0.45,
         )
 
 

@@ -47,7 +47,7 @@ from occ_ingest.simulation.scene import build_scene
 from occ_ingest.simulation.street import make_street
 from occ_ingest.simulation.trajectory import speed_profile, vehicle_poses
 
-SIMULATOR_VERSION = 2
+SIMULATOR_VERSION = 3
 """Bumped whenever the simulated content changes (invalidates cached samples)."""
 CAMERA = "port_a_camera_0"
 IMAGE_DIR = "port_a_cam_0"
@@ -283,7 +283,7 @@ def _simulate_into(
             "ground_truth/poses_lidar.txt": "T_k = T_lidar0_lidark, world = scan 0",
             "ground_truth/occupancy": "NNNNNN.npz (np.savez_compressed), array 'occupancy': uint8 "
             "(256,256,32) SemanticKITTI grid in each scan's LiDAR frame: 0 empty, 1 inlier surface, "
-            "2 anomaly surface (anomaly wins)",
+            "2 anomaly surface (majority of the surface samples per voxel, a tie to 1)",
             "sensor_height_m": float(T_base_lidar[2, 3]),
         },
         scene={

@@ -105,9 +105,14 @@ def test_fast_occupancy_matches_brute_force_binning() -> None:
         local = np.einsum("ki,ij->kj", points[near].astype(np.float64) - pose[:3, 3], pose[:3, :3])
         index, inside = SEMANTIC_KITTI_GRID.point_to_index(local)
         index, value = index[inside], labels[near[inside]]
-        expected = np.zeros(SEMANTIC_KITTI_GRID.dims, dtype=np.uint8)
-        expected[tuple(index[value != 2].T)] = 1
-        expected[tuple(index[value == 2].T)] = 2  # anomaly wins
+        flat = np.ravel_multi_index(index.T, SEMANTIC_KITTI_GRID.dims)
+        size = int(np.prod(SEMANTIC_KITTI_GRID.dims))
+        anomaly = np.bincount(flat[value == 2], minlength=size)
+        inlier = np.bincount(flat[value != 2], minlength=size)
+        # Majority of the surface samples per voxel, a tie to the smaller id (1).
+        expected = np.where(anomaly > inlier, 2, np.where(inlier > 0, 1, 0)).astype(np.uint8)
+        expected = expected.reshape(SEMANTIC_KITTI_GRID.dims)
+        assert np.count_nonzero((anomaly > 0) & (inlier >= anomaly)) > 0  # the rule matters here
         got = fast.occupancy(pose)
         assert got.dtype == np.uint8
         occupied = np.count_nonzero(expected)
