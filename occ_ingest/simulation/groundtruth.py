@@ -28,6 +28,7 @@ from occ_ingest import atomic
 from occ_ingest.errors import FormatError, InputError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.simulation.mesh import SceneMesh
+from occ_ingest.simulation.raycast import Raycaster
 
 GROUND_TRUTH_DIR = "ground_truth"
 OCCUPANCY_DIR = "occupancy"
@@ -320,3 +321,38 @@ def read_occupancy(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDA
 def read_ground_truth_occupancy(seq_dir: Path, frame: int) -> NDArray[np.uint16]:
     """Ground-truth occupancy of scan ``frame``: uint16 (256, 256, 32), 0 empty, 1 inlier, 2 anomaly."""
     return read_occupancy(occupancy_path(seq_dir, frame))
+
+
+def in_line_of_sight(
+    raycaster: Raycaster,
+    voxels: NDArray[np.bool_],
+    T_world_lidar: NDArray[np.floating],
+    origins: NDArray[np.floating],
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+) -> NDArray[np.bool_]:
+    """Which of the ``voxels`` (X, Y, Z) bool, in the grid of the LiDAR pose ``T_world_lidar``, are in
+    line of sight of at least one of the (K, 3) world ``origins`` through the scene (ray cast).
+
+    A voxel is in line of sight of an origin when the first scene surface on the ray from the origin
+    to the voxel's centre is no nearer than the voxel's bounding sphere (half its diagonal), i.e. it
+    lies in or beyond the voxel. This is the true visibility of the scene, unlike a walk through an
+    aggregated grid, which does not know the occluders outside the grid. Origins are tried in order
+    and only the voxels not yet seen are cast again.
+    """
+    pose = np.asarray(T_world_lidar, dtype=np.float64)
+    index = np.argwhere(np.asarray(voxels, dtype=bool))
+    centres = grid.voxel_centers(index)
+    world = centres @ pose[:3, :3].T + pose[:3, 3]
+    margin = 0.5 * np.sqrt(3.0) * float(grid.voxel_size)
+    seen = np.zeros(len(index), dtype=bool)
+    for origin in np.asarray(origins, dtype=np.float64).reshape(-1, 3):
+        todo = np.flatnonzero(~seen)
+        if not len(todo):
+            break
+        ray = world[todo] - origin
+        dist = np.linalg.norm(ray, axis=1)
+        hits = raycaster.cast(np.broadcast_to(origin, ray.shape), ray / dist[:, None])
+        seen[todo] = hits.t >= dist - margin
+    out = np.zeros(np.shape(voxels), dtype=bool)
+    out[tuple(index[seen].T)] = True
+    return out

@@ -43,7 +43,7 @@ from occ_ingest.simulation import groundtruth
 from occ_ingest.simulation.camera import CameraRenderer, write_png
 from occ_ingest.simulation.lidar import LidarConfig, LidarSimulator, Scan
 from occ_ingest.simulation.mesh import CLASSES
-from occ_ingest.simulation.scene import build_scene
+from occ_ingest.simulation.scene import Scene, build_scene
 from occ_ingest.simulation.street import make_street
 from occ_ingest.simulation.trajectory import speed_profile, vehicle_poses
 
@@ -52,6 +52,8 @@ SIMULATOR_VERSION = 3
 CAMERA = "port_a_camera_0"
 IMAGE_DIR = "port_a_cam_0"
 CAMERA_CONFIG_DIR = "camera_config"
+_DT = 0.1
+"""Scan period, seconds (10 Hz)."""
 _PENDING = 3
 """Scans whose files may wait for the writer thread (bounds memory: ~7 MB per full-size image)."""
 
@@ -171,6 +173,28 @@ def kitti_camera_poses(
     return np.einsum("ij,njk,kl->nil", tr, np.asarray(T_lidar, dtype=np.float64), np.linalg.inv(tr))
 
 
+def simulated_scene(
+    cfg: SimulationConfig, T_base_lidar: NDArray[np.floating] | None = None
+) -> tuple[Scene, NDArray[np.float64], NDArray[np.float64]]:
+    """The scene, speeds (N,) m/s and LiDAR poses T_world_lidar (N, 4, 4) that ``cfg`` simulates.
+
+    Deterministic (the same as :func:`simulate_sequence` writes), so that oracles can ray cast the
+    scene of a written sequence. ``T_base_lidar`` defaults to the packaged STU extrinsics.
+    """
+    if T_base_lidar is None:
+        from calib.stu import load_stu_camera
+
+        T_base_lidar = load_stu_camera(packaged_camera_config(), camera=CAMERA).T_base_lidar
+    rng = np.random.default_rng(cfg.seed)
+    speeds = speed_profile(rng, cfg.scans, _DT, *cfg.speed)
+    s_start = 30.0
+    s = s_start + np.concatenate([[0.0], np.cumsum(speeds[:-1] * _DT)])
+    street = make_street(rng, float(s[-1]) + 90.0, curve_start=s_start)
+    scene = build_scene(rng, street, (s_start + 15.0, float(s[-1]) + 35.0))
+    T_world_lidar = vehicle_poses(street, s) @ np.asarray(T_base_lidar, dtype=np.float64)
+    return scene, speeds, T_world_lidar
+
+
 def _simulate_into(
     seq_dir: Path, cfg: SimulationConfig, digest: str, progress: Callable[[int, int], None] | None
 ) -> None:
@@ -185,14 +209,8 @@ def _simulate_into(
     kitti_calib = stu_kitti_calib(cam_dir)
     T_base_lidar = np.asarray(stu_camera.T_base_lidar, dtype=np.float64)
 
-    rng = np.random.default_rng(cfg.seed)
-    dt = 0.1
-    speeds = speed_profile(rng, cfg.scans, dt, *cfg.speed)
-    s_start = 30.0
-    s = s_start + np.concatenate([[0.0], np.cumsum(speeds[:-1] * dt)])
-    street = make_street(rng, float(s[-1]) + 90.0, curve_start=s_start)
-    scene = build_scene(rng, street, (s_start + 15.0, float(s[-1]) + 35.0))
-    T_world_lidar = vehicle_poses(street, s) @ T_base_lidar
+    dt = _DT
+    scene, speeds, T_world_lidar = simulated_scene(cfg, T_base_lidar)
     poses_lidar = np.linalg.inv(T_world_lidar[0]) @ T_world_lidar
     lidar = LidarSimulator(scene.mesh, cfg.lidar)
     renderer = None
