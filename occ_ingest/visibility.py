@@ -264,14 +264,11 @@ def occluded_and_invalid(
     hidden = _to_bricks(occluded & ~occ)
     remaining = _marked(order, hidden, dims[1], dims[2])
     n_hidden = n_listed = remaining.shape[0]
-    previous = origins_vox[0]
+    # A repeated origin is traced again, as the reference does: its walks start only from the hidden
+    # voxels, so the walk cache can differ from the first pass and reveal a few more voxels.
     for origin in origins_vox[1:]:
         if n_hidden == 0:
             break
-        # A repeated origin (a standing vehicle) cannot see more than it saw.
-        if np.array_equal(origin, previous):
-            continue
-        previous = origin
         n_hidden -= _pass(
             occ_bricks, dims, remaining, origin.astype(np.float32), hidden, inherit, exit_at_zero, False
         )
