@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from calib.kitti import KittiCalib
 from occ_ingest import imagecodec
 from occ_ingest.errors import ConfigError, DependencyError, FormatError, OutputExistsError
+from occ_ingest.formats.scan import semantic_ids
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import EMPTY_LABEL, IGNORE_LABEL, LabelMap
 from occ_ingest.view_geometry import (
@@ -627,18 +628,30 @@ class RerunRecorder:
         if image is not None and calib is not None:
             cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)
             if self.project:
-                values["projected"] = log_projected(
-                    self.rec,
-                    CAM,
-                    centers,
-                    class_ids,
-                    P=cam.P,
-                    T_cam0_lidar=cam.T_cam0_lidar,
-                    width=cam.width,
-                    height=cam.height,
-                )
+                values["projected"] = self._project(cam, centers, class_ids, cell_px=4)
         self._scalars(values)
         return stats
+
+    def _project(
+        self,
+        cam: _CameraState,
+        points: NDArray[np.floating],
+        class_ids: NDArray[np.integer] | None,
+        *,
+        cell_px: int,
+    ) -> int:
+        """Project LiDAR-frame points into the main camera view; returns how many were drawn."""
+        return log_projected(
+            self.rec,
+            CAM,
+            points,
+            class_ids,
+            P=cam.P,
+            T_cam0_lidar=cam.T_cam0_lidar,
+            width=cam.width,
+            height=cam.height,
+            cell_px=cell_px,
+        )
 
     def log_scan(
         self,
@@ -659,8 +672,7 @@ class RerunRecorder:
         xyz = np.asarray(points)
         class_ids = None
         if labels is not None:
-            sem = (np.asarray(labels, dtype=np.uint32) & 0xFFFF).astype(np.uint16)
-            class_ids = np.take(self._lut, sem).astype(np.uint16)
+            class_ids = np.take(self._lut, semantic_ids(labels)).astype(np.uint16)
         self._world(True)
         self._frame(frame_index, time_s, T_world_lidar)
         log_scan_points(self.rec, xyz, class_ids)
@@ -671,17 +683,7 @@ class RerunRecorder:
         if image is not None and calib is not None:
             cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)
             if self.project:
-                values["projected"] = log_projected(
-                    self.rec,
-                    CAM,
-                    xyz,
-                    class_ids,
-                    P=cam.P,
-                    T_cam0_lidar=cam.T_cam0_lidar,
-                    width=cam.width,
-                    height=cam.height,
-                    cell_px=2,
-                )
+                values["projected"] = self._project(cam, xyz, class_ids, cell_px=2)
         self._scalars(values)
         return int(xyz.shape[0])
 
@@ -733,17 +735,7 @@ class RerunRecorder:
             log_scan_points(self.rec, xyz, None)
             values["points"] = int(xyz.shape[0])
             if self.project:
-                values["projected"] = log_projected(
-                    self.rec,
-                    CAM,
-                    xyz,
-                    None,
-                    P=cam.P,
-                    T_cam0_lidar=cam.T_cam0_lidar,
-                    width=cam.width,
-                    height=cam.height,
-                    cell_px=2,
-                )
+                values["projected"] = self._project(cam, xyz, None, cell_px=2)
         if values:
             self._scalars(values)
 
