@@ -96,7 +96,7 @@ def _walk(
     dx = origin[0] - np.float32(x + 0.5)
     dy = origin[1] - np.float32(y + 0.5)
     dz = origin[2] - np.float32(z + 0.5)
-    ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])
+    ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])  # truncated, as the reference
     inf = np.float32(np.inf)
     one = np.float32(1.0)
     half = np.float32(0.5)
@@ -110,6 +110,14 @@ def _walk(
     tdy = one / abs(dy) if dy != 0 else inf
     tdz = one / abs(dz) if dz != 0 else inf
     tx, ty, tz = half * tdx, half * tdy, half * tdz
+    # The brick offset moves by the inner stride, or to the neighbouring brick when the step
+    # crosses a multiple of 4 (inner strides 16, 4, 1; brick strides nby*nbz*64, nbz*64, 64).
+    bx, by, bz = nby * nbz * 64, nbz * 64, 64
+    ix, wx, mx = (16, bx - 48, 0) if sx > 0 else (-16, 48 - bx, 3)
+    iy, wy, my = (4, by - 12, 0) if sy > 0 else (-4, 12 - by, 3)
+    iz, wz, mz = (1, bz - 3, 0) if sz > 0 else (-1, 3 - bz, 3)
+    in_grid = 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz
+    end = _brick(ex, ey, ez, nby, nbz) if in_grid else -1
     n = 0
     result = _FREE
     while True:
@@ -122,19 +130,21 @@ def _walk(
             tx += tdx
             if x == outx or x < 0:
                 break
+            here += wx if (x & 3) == mx else ix
         elif ty < tz:
             y += sy
             ty += tdy
             if y == outy or y < 0:
                 break
+            here += wy if (y & 3) == my else iy
         else:
             z += sz
             tz += tdz
             if z == outz or z < 0:
                 break
-        if x == ex and y == ey and z == ez:
+            here += wz if (z & 3) == mz else iz
+        if here == end:
             break
-        here = _brick(x, y, z, nby, nbz)
         if occ[here]:
             result = _HIDDEN
             break
