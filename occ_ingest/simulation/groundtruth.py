@@ -327,17 +327,22 @@ def in_line_of_sight(
     raycaster: Raycaster,
     voxels: NDArray[np.bool_],
     T_world_lidar: NDArray[np.floating],
-    origins: NDArray[np.floating],
+    T_world_origins: NDArray[np.floating],
     grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+    *,
+    elevation: tuple[float, float] | None = None,
+    ranges: tuple[float, float] = (0.0, np.inf),
 ) -> NDArray[np.bool_]:
-    """Which of the ``voxels`` (X, Y, Z) bool, in the grid of the LiDAR pose ``T_world_lidar``, are in
-    line of sight of at least one of the (K, 3) world ``origins`` through the scene (ray cast).
+    """Which of the ``voxels`` (X, Y, Z) bool, in the grid of the LiDAR pose ``T_world_lidar``, a
+    sensor at one of the (K, 4, 4) world poses ``T_world_origins`` can sample (ray cast through the scene).
 
-    A voxel is in line of sight of an origin when the first scene surface on the ray from the origin
+    A voxel is in line of sight of a sensor when the first scene surface on the ray from the sensor
     to the voxel's centre is no nearer than the voxel's bounding sphere (half its diagonal), i.e. it
-    lies in or beyond the voxel. This is the true visibility of the scene, unlike a walk through an
-    aggregated grid, which does not know the occluders outside the grid. Origins are tried in order
-    and only the voxels not yet seen are cast again.
+    lies in or beyond the voxel, and, seen in that sensor's frame, the centre lies within the vertical
+    field of view ``elevation`` (min, max radians; None: any) and the range gate ``ranges`` (metres:
+    the aggregation drops points outside it). This is what the sensor can observe, unlike a walk
+    through an aggregated grid, which knows neither the occluders outside the grid nor the field of
+    view. Sensors are tried in order and only the voxels not yet seen are cast again.
     """
     pose = np.asarray(T_world_lidar, dtype=np.float64)
     index = np.argwhere(np.asarray(voxels, dtype=bool))
@@ -345,14 +350,20 @@ def in_line_of_sight(
     world = centres @ pose[:3, :3].T + pose[:3, 3]
     margin = 0.5 * np.sqrt(3.0) * float(grid.voxel_size)
     seen = np.zeros(len(index), dtype=bool)
-    for origin in np.asarray(origins, dtype=np.float64).reshape(-1, 3):
+    for sensor in np.asarray(T_world_origins, dtype=np.float64).reshape(-1, 4, 4):
         todo = np.flatnonzero(~seen)
         if not len(todo):
             break
+        origin = sensor[:3, 3]
         ray = world[todo] - origin
         dist = np.linalg.norm(ray, axis=1)
+        in_sensor = ray @ sensor[:3, :3]  # direction in that sensor's frame
+        reachable = (dist >= ranges[0]) & (dist <= ranges[1])
+        if elevation is not None:
+            angle = np.arctan2(in_sensor[:, 2], np.hypot(in_sensor[:, 0], in_sensor[:, 1]))
+            reachable &= (angle >= elevation[0]) & (angle <= elevation[1])
         hits = raycaster.cast(np.broadcast_to(origin, ray.shape), ray / dist[:, None])
-        seen[todo] = hits.t >= dist - margin
+        seen[todo] = reachable & (hits.t >= dist - margin)
     out = np.zeros(np.shape(voxels), dtype=bool)
     out[tuple(index[seen].T)] = True
     return out

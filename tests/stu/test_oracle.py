@@ -3,7 +3,8 @@
 The issue's bars: IoU >= 0.8 on every frame and anomaly-voxel recall >= 0.9, on the voxels observed
 from the sensor origins. "Observed" is the voxelizer's ``~.invalid`` intersected with true line of
 sight through the scene: a ground-truth surface voxel counts only when a ray from one of the frame's
-sensor origins (current and future scans) reaches it (``in_line_of_sight``). The ``.invalid`` walk of
+sensor origins (current and future scans) reaches it within that sensor's vertical field of view and
+the aggregation's range gate (``in_line_of_sight``). The ``.invalid`` walk of
 the reference treats everything outside the grid as free, so surfaces behind the frontage near the
 grid's far end (back walls, yards) pass as observed although no ray can reach them.
 
@@ -23,11 +24,15 @@ from converters.stu import StuConfig, convert_sequence, open_sequence
 from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
 from occ_ingest.simulation import SimulationConfig, read_ground_truth_occupancy, simulate_sequence
 from occ_ingest.simulation.groundtruth import in_line_of_sight
+from occ_ingest.simulation.lidar import beam_table
 from occ_ingest.simulation.raycast import Raycaster
 from occ_ingest.simulation.sequence import simulated_scene
 
 SIM = SimulationConfig(scans=40, seed=3, images=False)
 FUTURE = 30
+CONFIG = StuConfig(poses="file", future=FUTURE, stride=5, frames=(0, 11), label_map="stu")
+_ALTITUDES = beam_table()[0]
+ELEVATION = (float(_ALTITUDES.min()), float(_ALTITUDES.max()))  # the OS-1-128's vertical field of view
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +40,7 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("sim")
     simulate_sequence(root, "1", config=SIM)
     out = root / "out"
-    config = StuConfig(poses="file", future=FUTURE, stride=5, frames=(0, 11), label_map="stu")
-    convert_sequence(open_sequence(root, "1"), out, config)
+    convert_sequence(open_sequence(root, "1"), out, CONFIG)
     return root / "1", out / "1"
 
 
@@ -52,7 +56,12 @@ def test_voxelization_matches_scene_occupancy(simulated: tuple[Path, Path]) -> N
         truth = read_ground_truth_occupancy(seq_dir, frame)
         window = [frame, *range(frame + 1, min(SIM.scans, frame + FUTURE + 1))]
         seen = in_line_of_sight(
-            raycaster, (truth != 0) & walk, T_world_lidar[frame], T_world_lidar[window, :3, 3]
+            raycaster,
+            (truth != 0) & walk,
+            T_world_lidar[frame],
+            T_world_lidar[window],
+            elevation=ELEVATION,
+            ranges=(CONFIG.scan_filter.min_range, CONFIG.scan_filter.max_range),
         )
         observed = walk & ~((truth != 0) & ~seen)
         predicted, expected = (labels != 0) & observed, (truth != 0) & observed
