@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import os
 import re
 import time
 from collections.abc import Callable, Iterator
@@ -32,7 +31,7 @@ from occ_ingest.formats.times import read_times, write_times
 from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels, write_voxel_bits, write_voxel_labels
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import LabelMap, downsample_labels, load_label_map, remap_completion
-from occ_ingest.manifest import build_manifest, config_digest, file_sha256, read_manifest, to_jsonable
+from occ_ingest.manifest import config_digest, file_sha256, read_manifest, write_manifest
 from occ_ingest.odometry import LidarOdometry, OdometryConfig, PoseJump, implausible_steps
 from occ_ingest.visibility import VISIBILITY_MODES, VisibilityMode, occluded_and_invalid
 
@@ -581,14 +580,14 @@ def convert_sequence(
     images = _FrontImages(sequence, out_seq, config.camera)
     if not resume:
         # Record the config before the first frame, so that an interrupted run resumes (not refused).
-        stub = build_manifest(
+        # Its config_digest is that of {"config", "inputs"}: the ``digest`` resumes compare against.
+        write_manifest(
+            out_seq / "manifest.json",
             command="occ-ingest stu",
             config={"config": config, "inputs": inputs},
             inputs=inputs,
             complete=False,
         )
-        stub["config_digest"] = digest
-        atomic.write_text(out_seq / "manifest.json", _dumps(stub))
     stats: list[FrameStats] = []
     skipped_unlabelled: list[int] = []
     written = reused = 0
@@ -637,7 +636,8 @@ def convert_sequence(
         write_poses(out_seq / "poses.txt", Tr @ poses @ np.linalg.inv(Tr))
         if times is not None:
             write_times(out_seq / "times.txt", times[: len(poses)])
-        manifest = build_manifest(
+        write_manifest(
+            out_seq / "manifest.json",
             command="occ-ingest stu",
             config={"config": config, "inputs": inputs},
             inputs=inputs,
@@ -652,8 +652,6 @@ def convert_sequence(
             frames=[dataclasses.asdict(s) for s in stats],
             seconds_per_stage={k: round(v, 3) for k, v in timer.seconds.items()},
         )
-        manifest["config_digest"] = digest
-        atomic.write_text(out_seq / "manifest.json", _dumps(manifest))
     return StuResult(
         out_dir=out_seq,
         frames=stats,
@@ -665,15 +663,3 @@ def convert_sequence(
         notes=notes,
         seconds=dict(timer.seconds),
     )
-
-
-def _dumps(manifest: dict[str, Any]) -> str:
-    import json
-
-    return json.dumps(to_jsonable(manifest), indent=2) + "\n"
-
-
-def default_root() -> Path | None:
-    """``$STU_ROOT`` when set."""
-    value = os.environ.get("STU_ROOT")
-    return Path(value) if value else None
