@@ -1,13 +1,14 @@
 """Benchmark of ``bag2kitti`` on a ROS 1 bag of 1280 x 720 bgra8 stereo pairs (a ZED HD720 rectified
-stream), against a naive single-threaded loop (rosbags read, decode, ``cv2.imwrite``) in the same run.
+stream), against a naive single-threaded loop (rosbags read, decode, ``cv2.imwrite`` with OpenCV's
+default PNG parameters) in the same run.
 
-The naive loop writes byte-identical PNGs (the same ``cv2.imwrite`` parameters as bag2kitti, see
-``converters.kitti_stereo.png_params``; checked by hashing every output file); ``--naive-default``
-adds the loop with OpenCV's default PNG parameters, what a first script would do. Each variant runs
-in its own process (peak RSS = that process's VmHWM), interleaved and repeated; medians are printed
-with the machine's load average. Timing starts after numpy, cv2 and rosbags are imported (both
-variants need them); everything else bag2kitti imports or prepares counts against it. The pixels are
-the real EuRoC frames resized to 1280 x 720 and tinted.
+Both write lossless PNGs: before timing, every image_2/ and image_3/ file of both outputs is decoded
+and compared pixel for pixel, and bag2kitti is run twice to check its files are byte-identical
+(deterministic). Each variant runs in its own process (peak RSS = that process's VmHWM),
+interleaved (the order rotates every round) and repeated; medians are printed with the output size
+ratio, the CPU used by other processes meanwhile and the load average. Timing starts after numpy,
+cv2 and rosbags are imported (both variants need them); everything else bag2kitti imports or
+prepares counts against it. The pixels are the real EuRoC frames resized to 1280 x 720 and tinted.
 
     PYTHONPATH=$PWD python bench/bench_bag2kitti.py [--pairs 60] [--repeats 5] [--long 200]
 """
@@ -60,23 +61,15 @@ def make_bag(path: Path, pairs: int) -> None:
     write_stereo_bag(path, cams[0], cams[1], spec)
 
 
-# cv2.imwrite parameters of the naive loop: those of converters.kitti_stereo.png_params(1), spelled
-# out: zlib level 1 (default strategy), SUB row filter. None: OpenCV's defaults.
-NAIVE_PNG = {"naive": "same", "naive-default": None}
-
-
 FIRST: list[float] = []  # perf_counter when the first image is decoded (start-up done)
 
 
-def run_naive(bag: Path, out: Path, mode: str) -> int:
+def run_naive(bag: Path, out: Path) -> int:
     """What a user would write first: read every image message, decode, cv2.imwrite, one thread."""
     import cv2
     import numpy as np
     from rosbags.highlevel import AnyReader
 
-    params: list[int] = []
-    if NAIVE_PNG[mode] == "same":
-        params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
     (out / "image_2").mkdir(parents=True)
     (out / "image_3").mkdir(parents=True)
     index = {LEFT: 0, RIGHT: 0}
@@ -89,7 +82,7 @@ def run_naive(bag: Path, out: Path, mode: str) -> int:
             if not FIRST:
                 FIRST.append(time.perf_counter())
             side = "image_2" if connection.topic == LEFT else "image_3"
-            cv2.imwrite(str(out / side / f"{index[connection.topic]:06d}.png"), bgr, params)
+            cv2.imwrite(str(out / side / f"{index[connection.topic]:06d}.png"), bgr)
             index[connection.topic] += 1
     return min(index.values())
 
@@ -106,14 +99,33 @@ def run_ours(bag: Path, out: Path, workers: int) -> int:
     return result.frames
 
 
+def png_files(root: Path) -> list[Path]:
+    """The image_2/ and image_3/ PNG files of an output, in order."""
+    return [p for side in ("image_2", "image_3") for p in sorted(next(root.rglob(side)).glob("*.png"))]
+
+
 def digest(root: Path) -> str:
     """SHA-256 over the image_2/ and image_3/ PNG files (names and bytes)."""
     sha = hashlib.sha256()
-    for side in ("image_2", "image_3"):
-        for path in sorted(next(root.rglob(side)).glob("*.png")):
-            sha.update(f"{side}/{path.name}".encode())
-            sha.update(path.read_bytes())
+    for path in png_files(root):
+        sha.update(f"{path.parent.name}/{path.name}".encode())
+        sha.update(path.read_bytes())
     return sha.hexdigest()
+
+
+def same_pixels(a: Path, b: Path) -> int:
+    """Number of PNG files compared; raises SystemExit when any decoded image differs."""
+    import cv2
+    import numpy as np
+
+    files_a, files_b = png_files(a), png_files(b)
+    if [(p.parent.name, p.name) for p in files_a] != [(p.parent.name, p.name) for p in files_b]:
+        raise SystemExit(f"{a} and {b} hold different PNG file names")
+    for pa, pb in zip(files_a, files_b, strict=True):
+        ia, ib = cv2.imread(str(pa), cv2.IMREAD_UNCHANGED), cv2.imread(str(pb), cv2.IMREAD_UNCHANGED)
+        if ia is None or ib is None or ia.shape != ib.shape or not np.array_equal(ia, ib):
+            raise SystemExit(f"decoded pixels differ: {pa} vs {pb}")
+    return len(files_a)
 
 
 def child(mode: str, bag: Path, out: Path, check: bool) -> None:
@@ -122,10 +134,7 @@ def child(mode: str, bag: Path, out: Path, check: bool) -> None:
     import rosbags.highlevel  # noqa: F401
 
     start = time.perf_counter()
-    if mode.startswith("naive"):
-        pairs = run_naive(bag, out, mode)
-    else:
-        pairs = run_ours(bag, out, int(mode.split("-")[1]))
+    pairs = run_naive(bag, out) if mode == "naive" else run_ours(bag, out, int(mode.split("-")[1]))
     elapsed = time.perf_counter() - start
     usage = resource.getrusage(resource.RUSAGE_SELF)
     cpu = usage.ru_utime + usage.ru_stime
@@ -140,6 +149,7 @@ def child(mode: str, bag: Path, out: Path, check: bool) -> None:
         "steady": (pairs - 1) / (elapsed - startup),
         "cpu_s": cpu,
         "peak_mb": peak_kb / 1024,
+        "png_bytes": sum(p.stat().st_size for p in png_files(out)),
     }
     if check:
         result["digest"] = digest(out)
@@ -153,9 +163,10 @@ def busy_seconds() -> float:
     return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
 
 
-def measure(mode: str, bag: Path, work: Path, check: bool = False) -> dict[str, Any]:
-    """Run one variant in a fresh process; ``other_cores``: CPU used meanwhile by everything else."""
-    out = work / f"out-{mode}"
+def measure(mode: str, bag: Path, work: Path, check: bool = False, keep: str = "") -> dict[str, Any]:
+    """Run one variant in a fresh process; ``other_cores``: CPU used meanwhile by everything else.
+    ``keep``: leave the output in ``work/<keep>`` (else it is removed)."""
+    out = work / (keep or f"out-{mode}")
     shutil.rmtree(out, ignore_errors=True)
     command = [sys.executable, __file__, "--child", mode, "--bag", str(bag), "--out", str(out)]
     busy, wall = busy_seconds(), time.perf_counter()
@@ -163,7 +174,8 @@ def measure(mode: str, bag: Path, work: Path, check: bool = False) -> dict[str, 
         command + (["--check"] if check else []), capture_output=True, text=True, check=True, cwd=REPO
     )
     busy, wall = busy_seconds() - busy, time.perf_counter() - wall
-    shutil.rmtree(out, ignore_errors=True)
+    if not keep:
+        shutil.rmtree(out, ignore_errors=True)
     result: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
     result["other_cores"] = max(0.0, busy - result["cpu_s"]) / wall
     return result
@@ -174,7 +186,6 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--long", type=int, default=200, help="pairs of the long bag (memory check); 0 skips")
-    parser.add_argument("--naive-default", action="store_true", help="also time the loop with cv2 defaults")
     parser.add_argument("--child")
     parser.add_argument("--check", action="store_true")
     parser.add_argument("--bag", type=Path)
@@ -188,11 +199,19 @@ def main() -> None:
         bag = work / "hd720.bag"
         make_bag(bag, args.pairs)
         print(f"bag: {bag.stat().st_size / 1e6:.0f} MB, {args.pairs} pairs of 1280x720 bgra8")
-        modes = ["naive", "ours-2", "ours-0"] + (["naive-default"] if args.naive_default else [])
-        same = {mode: measure(mode, bag, work, check=True)["digest"] for mode in ("naive", "ours-2")}
-        if same["naive"] != same["ours-2"]:
-            raise SystemExit("the naive loop and bag2kitti wrote different PNG files")
-        print("naive loop and bag2kitti write byte-identical image_2/ and image_3/ PNGs")
+        modes = ["naive", "ours-2", "ours-0"]
+        first = measure("ours-2", bag, work, check=True, keep="check-ours")
+        again = measure("ours-2", bag, work, check=True)
+        if first["digest"] != again["digest"]:
+            raise SystemExit("two bag2kitti runs wrote different PNG files")
+        measure("naive", bag, work, keep="check-naive")
+        compared = same_pixels(work / "check-ours", work / "check-naive")
+        shutil.rmtree(work / "check-ours")
+        shutil.rmtree(work / "check-naive")
+        print(
+            f"bag2kitti and the naive loop decode to identical pixels ({compared} PNGs compared); "
+            "two bag2kitti runs wrote byte-identical files"
+        )
         runs: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}
         ratios = []
         for round_ in range(args.repeats):
@@ -205,9 +224,9 @@ def main() -> None:
         startup = {m: statistics.median(r["startup_s"] for r in runs[m]) for m in modes}
         peak = {m: max(r["peak_mb"] for r in runs[m]) for m in modes}
         cpu = {m: statistics.median(r["cpu_s"] / r["pairs"] for r in runs[m]) for m in modes}
+        size = {m: statistics.median(r["png_bytes"] / r["pairs"] for r in runs[m]) for m in modes}
         labels = {
             "naive": "naive loop (1 thread)",
-            "naive-default": "naive, cv2 default PNG",
             "ours-2": "bag2kitti (2 workers)",
             "ours-0": "bag2kitti (inline)",
         }
@@ -216,7 +235,9 @@ def main() -> None:
             print(
                 f"{labels[mode]:24s} {median}  {1000 * cpu[mode]:5.0f} ms CPU/pair  peak {peak[mode]:5.0f} MB"
                 f"  start-up {startup[mode]:4.2f} s, after it {steady[mode]:6.2f} pairs/s"
+                f"  {size[mode] / 1e6:4.2f} MB PNG/pair"
             )
+        print(f"output size bag2kitti / naive: {size['ours-2'] / size['naive']:.2f}x")
         print(
             f"speed-up bag2kitti / naive: {rate['ours-2'] / rate['naive']:.2f}x (ratio of medians), "
             f"per-round ratios {', '.join(f'{r:.2f}' for r in ratios)} "

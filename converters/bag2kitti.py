@@ -71,7 +71,6 @@ class Bag2KittiConfig:
     lidar_name: str | None = None
     max_depth_m: float = 80.0
     workers: int = 2
-    png_compression: int = 1
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[A-Za-z0-9_-]+", self.seq):
@@ -88,8 +87,6 @@ class Bag2KittiConfig:
             raise ConfigError("--depth must be none, sgbm or a depth topic")
         if self.workers < 0:
             raise ConfigError(f"--workers must be >= 0, got {self.workers}")
-        if not 0 <= self.png_compression <= 9:
-            raise ConfigError(f"PNG compression must be 0..9, got {self.png_compression}")
         if self.lidar_name is not None and not re.fullmatch(r"[A-Za-z0-9]+", self.lidar_name):
             raise ConfigError(f"--lidar-name {self.lidar_name!r}: use letters and digits only")
         if self.max_depth_m <= 0:
@@ -352,9 +349,7 @@ def convert_bag(
             return load
 
         with (
-            KittiStereoWriter(
-                out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression
-            ) as writer,
+            KittiStereoWriter(out, config.seq, lidar_name=lidar_name) as writer,
             StereoRerunLog(
                 rerun, calib, force=force, description=describe("bag2kitti", bag.label, writer.final_seq)
             )

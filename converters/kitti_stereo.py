@@ -2,7 +2,7 @@
 
 Layout (see the README command reference)::
 
-    DIR/sequences/<seq>/image_2/NNNNNN.png   left rectified image (8-bit, BGR order via cv2 = RGB PNG)
+    DIR/sequences/<seq>/image_2/NNNNNN.png   left rectified image (8-bit RGB or grey PNG, imagecodec)
     DIR/sequences/<seq>/image_3/NNNNNN.png   right rectified image
     DIR/sequences/<seq>/depth/NNNNNN.png     optional, uint16 depth of camera 2 in millimetres, 0 = invalid
     DIR/sequences/<seq>/calib.txt            P0..P3 (rectified), Tr (LiDAR / virtual velodyne -> camera 0)
@@ -35,6 +35,7 @@ from occ_ingest.errors import FormatError, InputError, OutputExistsError
 from occ_ingest.formats.poses import write_poses
 from occ_ingest.formats.scan import write_scan
 from occ_ingest.formats.times import write_times
+from occ_ingest.imagecodec import encode_png
 from occ_ingest.manifest import config_digest, read_manifest, write_manifest
 
 DEPTH_MAX_M = 65.535  # uint16 millimetres
@@ -52,22 +53,6 @@ def lidar_dir(root: Path, seq: str, name: str) -> Path:
 
 def frame_name(index: int) -> str:
     return f"{index:06d}"
-
-
-def png_params(compression: int = 1) -> list[int]:
-    """OpenCV PNG writer parameters of every image written: zlib level ``compression``, default
-    zlib strategy, SUB row filter. OpenCV's own default (no parameters: level 1, Z_RLE strategy,
-    SUB filter) is slower and larger: a 1280 x 720 colour frame takes ~34 ms / ~800 kB here
-    against ~40 ms / ~1.07 MB."""
-    return [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
-
-
-def encode_png(image: NDArray[Any], compression: int = 1) -> bytes:
-    """PNG bytes (see :func:`png_params`) of an 8-bit (H, W[, 3]) BGR/mono or uint16 (H, W) image."""
-    ok, buffer = cv2.imencode(".png", image, png_params(compression))
-    if not ok:
-        raise FormatError(f"PNG encoding failed for an image of shape {image.shape} {image.dtype}")
-    return buffer.tobytes()
 
 
 def depth_to_png_mm(depth_m: NDArray[np.floating]) -> NDArray[np.uint16]:
@@ -157,13 +142,10 @@ class KittiStereoWriter:
     Ctrl-C before commit) removes the staged files.
     """
 
-    def __init__(
-        self, root: Path, seq: str, *, lidar_name: str | None = None, png_compression: int = 1
-    ) -> None:
+    def __init__(self, root: Path, seq: str, *, lidar_name: str | None = None) -> None:
         self.root = Path(root)
         self.seq = seq
         self.lidar_name = lidar_name
-        self.png_compression = png_compression
         self.final_seq = sequence_dir(self.root, seq)
         self.final_lidar = lidar_dir(self.root, seq, lidar_name) if lidar_name else None
         self.stage_seq = self.final_seq.parent / f".{seq}.partial"
@@ -205,7 +187,7 @@ class KittiStereoWriter:
             depth_dir = self.stage_seq / "depth"
             depth_dir.mkdir(exist_ok=True)
             depth_mm = depth_to_png_mm(depth_m)
-            atomic.write_bytes(depth_dir / f"{name}.png", encode_png(depth_mm, 1))
+            atomic.write_bytes(depth_dir / f"{name}.png", encode_png(depth_mm))
         if points is not None:
             if self.stage_lidar is None:
                 raise ValueError("pseudo-LiDAR points given but the writer has no lidar_name")
@@ -213,9 +195,9 @@ class KittiStereoWriter:
             scan = np.ones((pts.shape[0], 4), dtype=np.float32)
             scan[:, :3] = pts[:, :3]
             write_scan(self.stage_lidar / f"{name}.bin", scan)
-        right_png = encode_png(right, self.png_compression)
+        right_png = encode_png(right)
         atomic.write_bytes(self.stage_seq / "image_3" / f"{name}.png", right_png)
-        left_png = encode_png(left, self.png_compression)
+        left_png = encode_png(left)
         atomic.write_bytes(self.stage_seq / "image_2" / f"{name}.png", left_png)
         return WrittenFrame(index, left_png, right_png, depth_mm, scan)
 

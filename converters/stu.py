@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.kitti import KittiCalib, read_calib, write_calib
-from occ_ingest import atomic
+from occ_ingest import atomic, imagecodec
 from occ_ingest.aggregation import ScanFilter, VoxelVote
 from occ_ingest.errors import ConfigError, FormatError, InputError, OutputExistsError
 from occ_ingest.formats.poses import read_poses, write_poses
@@ -484,10 +484,7 @@ class _FrontImages:
         image = cv2.imread(str(source), cv2.IMREAD_UNCHANGED)
         if image is None:
             raise FormatError(f"{source}: not a readable PNG image")
-        ok, encoded = cv2.imencode(".png", self._camera.undistort(image), [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        if not ok:  # pragma: no cover - OpenCV failure
-            raise FormatError(f"{target}: PNG encoding failed")
-        data = encoded.tobytes()
+        data = imagecodec.encode_png(self._camera.undistort(image))
         atomic.write_bytes(target, data)
         return data
 

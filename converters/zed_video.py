@@ -56,7 +56,6 @@ class Zed2KittiConfig:
     lidar_name: str = "sgbm"
     max_depth_m: float = 80.0
     workers: int = 2
-    png_compression: int = 1
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[A-Za-z0-9_-]+", self.seq):
@@ -253,9 +252,7 @@ def convert_zed(
         next_keep = 0
         period = None if (config.fps is None or capture.live) else round(1e9 / config.fps)
         with (
-            KittiStereoWriter(
-                out, config.seq, lidar_name=lidar_name, png_compression=config.png_compression
-            ) as writer,
+            KittiStereoWriter(out, config.seq, lidar_name=lidar_name) as writer,
             StereoRerunLog(
                 rerun, calib, force=force, description=describe("zed2kitti", source, writer.final_seq)
             )

@@ -1,7 +1,9 @@
-"""Encoded camera images (PNG/JPEG bytes): the one adapter around OpenCV's codecs used for viewing.
+"""Encoded camera images (PNG/JPEG bytes): the one adapter around the image codecs.
 
-Images stay encoded end to end; they are decoded only to learn their size or to re-encode them
-as a smaller JPEG.
+Every PNG the project writes (bag2kitti / zed2kitti images and depth, stu camera images) comes
+from :func:`encode_png`: 8-bit colour through ``fpng`` (a very fast lossless PNG writer, ~7x
+OpenCV's zlib), grey and 16-bit through OpenCV. Decoding and JPEG use OpenCV. In viewing, images
+stay encoded end to end; they are decoded only to learn their size or to re-encode them as JPEG.
 """
 
 from __future__ import annotations
@@ -56,13 +58,49 @@ def encode_jpeg(image: NDArray[np.generic], quality: int = 85) -> bytes:
     return bytes(buffer.tobytes())
 
 
-def encode_png(image: NDArray[np.generic]) -> bytes:
-    """PNG bytes of an image array (uint8 BGR/grey or uint16 grey, e.g. depth in millimetres)."""
+def png_params(compression: int = 1) -> list[int]:
+    """OpenCV PNG parameters of the grey / 16-bit images :func:`encode_png` writes: zlib level
+    ``compression``, default strategy, SUB row filter (faster and smaller than OpenCV's default
+    Z_RLE strategy on camera images)."""
     import cv2
 
-    ok, buffer = cv2.imencode(".png", np.asarray(image))
+    return [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+
+
+def encode_png(image: NDArray[np.generic]) -> bytes:
+    """Lossless PNG bytes of an image array in OpenCV channel order.
+
+    (H, W, 3) BGR or (H, W, 4) BGRA uint8 -> an RGB / RGBA PNG written by ``fpng`` (about 7 ms for
+    1280 x 720 here against 55-60 ms with OpenCV, files ~1.2x OpenCV's default size; it holds the
+    GIL). (H, W) uint8 grey, uint16 (e.g. depth in millimetres) and uint16 colour -> OpenCV with
+    :func:`png_params`. The same array always gives the same bytes; ``cv2.imread`` returns the
+    array unchanged.
+
+    Raises:
+        FormatError: a dtype / shape PNG cannot hold, or the encoder failed.
+    """
+    import cv2
+
+    array = np.asarray(image)
+    channels = 1 if array.ndim == 2 else (array.shape[2] if array.ndim == 3 else 0)
+    if array.dtype not in (np.uint8, np.uint16) or channels not in (1, 3, 4) or array.size == 0:
+        raise FormatError(
+            f"cannot write a PNG of an array of shape {array.shape} {array.dtype}: expected (H, W), "
+            "(H, W, 3) or (H, W, 4) uint8 / uint16"
+        )
+    if array.dtype == np.uint8 and channels in (3, 4):
+        import fpng
+
+        code = cv2.COLOR_BGR2RGB if channels == 3 else cv2.COLOR_BGRA2RGBA
+        data = fpng.from_ndarray(cv2.cvtColor(array, code))  # contiguous RGB(A) copy
+        if not data:
+            raise FormatError(f"PNG encoding failed for an image of shape {array.shape}")
+        return bytes(data)
+    if array.ndim == 3 and array.shape[2] == 1:
+        array = array[:, :, 0]
+    ok, buffer = cv2.imencode(".png", array, png_params(1))
     if not ok:
-        raise FormatError("PNG encoding failed")
+        raise FormatError(f"PNG encoding failed for an image of shape {array.shape} {array.dtype}")
     return bytes(buffer.tobytes())
 
 
