@@ -24,6 +24,7 @@ from converters.rosbag_source import TF_TYPES, BagSource, StereoTopics
 from converters.stereo_geometry import FramePipeline, StereoGeometry, build_geometry
 from converters.stereo_pairing import PairingStats, StereoPairer
 from converters.stereo_rerun import StereoRerunLog, check_rrd_target, describe
+from converters.tf_poses import FIXED_FRAMES, TfBuffer, fixed_frame, interpolate_poses, kitti_camera_poses
 from occ_ingest.errors import CalibrationError, ConfigError, InputError
 
 F64 = NDArray[np.float64]
@@ -71,6 +72,7 @@ class Bag2KittiConfig:
     lidar_name: str | None = None
     max_depth_m: float = 80.0
     workers: int = 2
+    pose_frame: str | None = None
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[A-Za-z0-9_-]+", self.seq):
@@ -91,6 +93,8 @@ class Bag2KittiConfig:
             raise ConfigError(f"--lidar-name {self.lidar_name!r}: use letters and digits only")
         if self.max_depth_m <= 0:
             raise ConfigError(f"--max-depth must be positive, got {self.max_depth_m}")
+        if self.pose_frame is not None and not self.pose_frame.strip("/ "):
+            raise ConfigError("--pose-frame must name a TF frame (e.g. odom or map)")
 
     @property
     def depth_mode(self) -> str:
@@ -216,8 +220,6 @@ def _odometry_poses(
     geometry: StereoGeometry,
 ) -> tuple[F64 | None, str]:
     """KITTI poses of the rectified camera 0 at ``stamps`` from odometry (odom <- child) samples."""
-    from scipy.spatial.transform import Rotation, Slerp
-
     from calib.ros import tf_chain
 
     if len(odom) < 2:
@@ -230,21 +232,36 @@ def _odometry_poses(
         return None, f"no TF from the odometry frame {child_frame!r} to the camera frame {left_frame!r}"
     odom = sorted(odom, key=lambda item: item[0])
     times = np.array([t for t, _ in odom], dtype=np.int64)
-    poses = np.stack([T for _, T in odom])
     query = np.asarray(stamps, dtype=np.int64)
     if query[0] < times[0] - 50_000_000 or query[-1] > times[-1] + 50_000_000:
         return None, "odometry does not cover the image time span"
-    rel = ((np.clip(query, times[0], times[-1]) - times[0]) / 1e9).astype(np.float64)
-    knots = ((times - times[0]) / 1e9).astype(np.float64)
-    slerp = Slerp(knots, Rotation.from_matrix(poses[:, :3, :3]))
-    T_odom_child = np.tile(np.eye(4), (len(query), 1, 1))
-    T_odom_child[:, :3, :3] = slerp(rel).as_matrix()
-    for axis in range(3):
-        T_odom_child[:, axis, 3] = np.interp(rel, knots, poses[:, axis, 3])
-    T_rect_cam = geometry.T_rect_left
-    T_odom_rect = T_odom_child @ T_child_cam @ np.linalg.inv(T_rect_cam)
-    first_inv = np.linalg.inv(T_odom_rect[0])
-    return np.einsum("ij,njk->nik", first_inv, T_odom_rect), "odometry"
+    keep = np.append(times[1:] != times[:-1], True)  # one sample per stamp (the last)
+    T_odom_child = interpolate_poses(times[keep], np.stack([T for _, T in odom])[keep], query)
+    return kitti_camera_poses(T_odom_child @ T_child_cam, geometry.T_rect_left), "odometry"
+
+
+def _tf_poses(
+    buffer: TfBuffer, *, stamps: Sequence[int], left_frame: str, geometry: StereoGeometry, wanted: str | None
+) -> tuple[F64 | None, str]:
+    """KITTI poses of the rectified camera 0 from the TF chain fixed frame -> camera frame, and the
+    source (``TF odom -> frame``) or why there are none.
+
+    Raises:
+        CalibrationError: ``wanted`` (--pose-frame) has no TF chain to the camera frame.
+    """
+    frame = fixed_frame(buffer, left_frame, wanted)
+    if frame is None:
+        if wanted:
+            raise CalibrationError(
+                f"--pose-frame {wanted!r}: no TF chain to the camera frame {left_frame!r}; frames in TF: "
+                + (", ".join(sorted(buffer.frames())) or "none")
+            )
+        return None, f"no odometry topic and no TF chain from {' or '.join(FIXED_FRAMES)} to {left_frame!r}"
+    try:
+        T_fixed_cam = buffer.chain_at(frame, left_frame, stamps)
+    except CalibrationError as err:
+        return None, str(err)
+    return kitti_camera_poses(T_fixed_cam, geometry.T_rect_left), f"TF {frame} -> {left_frame}"
 
 
 def _odom_sample(msg: Any) -> tuple[str, F64]:
@@ -324,6 +341,13 @@ def convert_bag(
             read_topics.append(depth_topic)
         if topics.odometry:
             read_topics.append(topics.odometry)
+        tf_buffer = TfBuffer()
+        for tf in static_tf:
+            tf_buffer.add_static(tf.parent, tf.child, tf.T_parent_child)
+        dynamic_tf_topics = [
+            t.topic for t in bag.topics() if t.msgtype in TF_TYPES and not t.topic.endswith("tf_static")
+        ]
+        read_topics.extend(dynamic_tf_topics)
         total = (
             min((t.count for t in bag.topics() if t.topic in (topics.left, topics.right)), default=0)
             // config.every
@@ -390,6 +414,9 @@ def convert_bag(
 
             with pipeline:
                 for topic, bag_time, msg in bag.messages(read_topics):
+                    if topic in dynamic_tf_topics:
+                        tf_buffer.add_message(msg, static=False, source=f"{bag.label} {topic}")
+                        continue
                     if topic == topics.odometry:
                         odom_child, T = _odom_sample(msg)
                         odom.append((_stamp_ns(msg) or bag_time, T))
@@ -411,7 +438,7 @@ def convert_bag(
                     f"({pairer.stats.summary()})"
                 )
             poses, poses_source = None, None
-            if topics.odometry:
+            if topics.odometry and config.pose_frame is None:
                 poses, why = _odometry_poses(
                     odom,
                     stamps=stamps,
@@ -421,6 +448,17 @@ def convert_bag(
                     geometry=geometry,
                 )
                 poses_source = topics.odometry if poses is not None else None
+                if poses is None:
+                    notes.append(f"odometry {topics.odometry} not used: {why}")
+            if poses is None:
+                poses, why = _tf_poses(
+                    tf_buffer,
+                    stamps=stamps,
+                    left_frame=left_frame,
+                    geometry=geometry,
+                    wanted=config.pose_frame,
+                )
+                poses_source = why if poses is not None else None
                 if poses is None:
                     notes.append(f"poses.txt not written: {why}")
             if zero_stamps:

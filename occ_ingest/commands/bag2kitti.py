@@ -52,6 +52,12 @@ def bag2kitti(
         typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar (default sgbm / depth)."),
     ] = None,
     max_depth: Annotated[float, typer.Option(help="Depth beyond this many metres is invalid.")] = 80.0,
+    pose_frame: Annotated[
+        str | None,
+        typer.Option(
+            help="Fixed TF frame for poses.txt from TF (default: an Odometry topic, else odom, else map)."
+        ),
+    ] = None,
     workers: Annotated[int, typer.Option(help="Worker threads for decode/rectify/encode (0: inline).")] = 2,
     rerun: Annotated[
         Path | None,
@@ -70,7 +76,9 @@ def bag2kitti(
     - image_2/, image_3/: rectified NNNNNN.png
     - calib.txt: P0..P3 of the rectified, resized geometry; Tr = LiDAR -> camera 0 from TF,
       else a virtual velodyne (x forward, y left, z up) at the camera
-    - times.txt (seconds from the first pair), poses.txt (from an Odometry topic + TF), manifest.json
+    - times.txt (seconds from the first pair), manifest.json, poses.txt: camera 0 poses from an
+      Odometry topic (+ TF to the camera), else from the TF chain odom (or map, or --pose-frame)
+      -> camera frame, interpolated at each pair's stamp
     - with --depth: depth/NNNNNN.png (uint16 mm) and DIR/sequences_<name>_lidar/<seq>/NNNNNN.bin
       (float32 x, y, z, 1 in the Tr frame, inside the occupancy volume)
 
@@ -95,6 +103,7 @@ def bag2kitti(
         lidar_name=lidar_name,
         max_depth_m=max_depth,
         workers=workers,
+        pose_frame=pose_frame,
     )
     console = Console(stderr=True, soft_wrap=True)
     with Progress(

@@ -229,6 +229,8 @@ class BagSpec:
     rectified_infos: tuple[Any, Any] | None = None  # (P_left, P_right) -> rectified camera_infos
     depth: Sequence[np.ndarray] | None = None  # float32 metres, one per frame
     odometry: Sequence[np.ndarray] | None = None  # (4, 4) odom <- body per frame
+    tf_motion: Sequence[tuple[int, np.ndarray]] | None = None  # (stamp ns, odom <- base_link) on /tf
+    tf_base_body: np.ndarray | None = None  # base_link <- body on /tf_static (with tf_motion)
     repeat: int = 1
     bag_delay_right_ns: int = 3_000_000
 
@@ -268,7 +270,12 @@ def write_stereo_bag(path: Path, left: EurocCam, right: EurocCam, spec: BagSpec 
                 m.transform(base, "body", left.frame_id, left.T_BS),
                 m.transform(base, "body", right.frame_id, right.T_BS),
             ]
+            if spec.tf_base_body is not None:
+                tfs.append(m.transform(base, "base_link", "body", spec.tf_base_body))
             records.append((base - 1, "/tf_static", m.tf(tfs), "tf2_msgs/msg/TFMessage"))
+        for stamp, T in spec.tf_motion or ():
+            msg = m.tf([m.transform(stamp, "odom", "base_link", T)])
+            records.append((stamp + 200_000, "/tf", msg, "tf2_msgs/msg/TFMessage"))
         for i in range(n):
             src = i % len(left.images)
             for side, cam, stamps, topic, drops, delay in (
