@@ -96,6 +96,11 @@ class Zed2KittiResult:
         return self.frames / self.elapsed_s if self.elapsed_s > 0 else 0.0
 
 
+def open_capture(target: int | str) -> Any:
+    """The one place a ``cv2.VideoCapture`` is opened (a camera index, device path or video file)."""
+    return cv2.VideoCapture(target)
+
+
 def is_device(source: str) -> bool:
     """True for a camera index (``0``) or a V4L2 device path (``/dev/video0``)."""
     return source.isdigit() or source.startswith("/dev/video")
@@ -116,7 +121,7 @@ class SideBySideCapture:
         if not self.live and not Path(source).is_file():
             raise InputError(f"{source}: video file not found (or give a camera index such as 0)")
         target: int | str = int(source) if source.isdigit() else source
-        self._cap = cv2.VideoCapture(target)
+        self._cap = open_capture(target)
         if not self._cap.isOpened():
             what = "camera" if self.live else "video file"
             raise InputError(f"{source}: cannot open the {what} with OpenCV")
@@ -308,6 +313,7 @@ def convert_zed(
                 if lidar_name
                 else None,
                 stopped_by=stopped_by,
+                interrupted=stopped_by == "Ctrl-C",
                 live=capture.live,
             )
     return Zed2KittiResult(seq_dir, len(stamps), geometry, section, stopped_by, elapsed)

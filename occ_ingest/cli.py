@@ -77,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
         code = err.exit_code  # type: ignore[attr-defined]
     else:
         code = result if isinstance(result, int) else 0
+        if code == 130:  # Typer turns a KeyboardInterrupt inside a command into a silent exit 130
+            print("error: interrupted", file=sys.stderr)
     if argv is None:
         sys.exit(code)
     return code
