@@ -156,6 +156,48 @@ def child(mode: str, bag: Path, out: Path, check: bool) -> None:
     print(json.dumps(result))
 
 
+def codec_figures() -> str:
+    """Median encode time and size of one 1280 x 720 colour frame: encode_png against cv2.imencode with
+    OpenCV's defaults, and the speed-up of encode_png on 2 threads (does the encoder release the GIL?)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import cv2
+
+    from occ_ingest.imagecodec import encode_png
+    from tests.live.bagfixtures import EUROC_MAV0, load_euroc
+
+    gray = cv2.resize(load_euroc(REPO.parent / "shared" / "fixtures" / EUROC_MAV0)[0].images[0], (1280, 720))
+    bgr = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+    bgr[..., 0] //= 2
+
+    def ms(encode: Any) -> float:
+        times = []
+        for _ in range(15):
+            start = time.perf_counter()
+            encode()
+            times.append(time.perf_counter() - start)
+        return 1000 * statistics.median(times)
+
+    ours, default = ms(lambda: encode_png(bgr)), ms(lambda: cv2.imencode(".png", bgr))
+    grey_ours, grey_default = ms(lambda: encode_png(gray)), ms(lambda: cv2.imencode(".png", gray))
+    size_ratio = len(encode_png(bgr)) / cv2.imencode(".png", bgr)[1].size
+    n = 24
+    start = time.perf_counter()
+    for _ in range(n):
+        encode_png(bgr)
+    serial = time.perf_counter() - start
+    with ThreadPoolExecutor(2) as pool:
+        start = time.perf_counter()
+        list(pool.map(lambda _: encode_png(bgr), range(n)))
+        threaded = time.perf_counter() - start
+    return (
+        f"1280x720 colour frame: encode_png {ours:.1f} ms, cv2 default {default:.1f} ms "
+        f"({default / ours:.1f}x), size {size_ratio:.2f}x cv2's; "
+        f"grey: {grey_ours:.1f} vs {grey_default:.1f} ms; "
+        f"encode_png on 2 threads {serial / threaded:.2f}x one thread"
+    )
+
+
 def busy_seconds() -> float:
     """CPU seconds all processes of the machine have used so far (/proc/stat, all cores)."""
     fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
@@ -199,6 +241,7 @@ def main() -> None:
         bag = work / "hd720.bag"
         make_bag(bag, args.pairs)
         print(f"bag: {bag.stat().st_size / 1e6:.0f} MB, {args.pairs} pairs of 1280x720 bgra8")
+        print(codec_figures())
         modes = ["naive", "ours-2", "ours-0"]
         first = measure("ours-2", bag, work, check=True, keep="check-ours")
         again = measure("ours-2", bag, work, check=True)

@@ -58,23 +58,15 @@ def encode_jpeg(image: NDArray[np.generic], quality: int = 85) -> bytes:
     return bytes(buffer.tobytes())
 
 
-def png_params(compression: int = 1) -> list[int]:
-    """OpenCV PNG parameters of the grey / 16-bit images :func:`encode_png` writes: zlib level
-    ``compression``, default strategy, SUB row filter (faster and smaller than OpenCV's default
-    Z_RLE strategy on camera images)."""
-    import cv2
-
-    return [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
-
-
 def encode_png(image: NDArray[np.generic]) -> bytes:
     """Lossless PNG bytes of an image array in OpenCV channel order.
 
     (H, W, 3) BGR or (H, W, 4) BGRA uint8 -> an RGB / RGBA PNG written by ``fpng`` (about 7 ms for
     1280 x 720 here against 55-60 ms with OpenCV, files ~1.2x OpenCV's default size; it holds the
-    GIL). (H, W) uint8 grey, uint16 (e.g. depth in millimetres) and uint16 colour -> OpenCV with
-    :func:`png_params`. The same array always gives the same bytes; ``cv2.imread`` returns the
-    array unchanged.
+    GIL). (H, W) uint8 grey, uint16 (e.g. depth in millimetres) and uint16 colour -> OpenCV with its
+    default parameters (zlib level 1, Z_RLE; for these faster and no larger than other zlib
+    settings: ~18 ms for a 1280 x 720 grey frame). The same array always gives the same bytes;
+    ``cv2.imread`` returns the array unchanged.
 
     Raises:
         FormatError: a dtype / shape PNG cannot hold, or the encoder failed.
@@ -98,7 +90,7 @@ def encode_png(image: NDArray[np.generic]) -> bytes:
         return bytes(data)
     if array.ndim == 3 and array.shape[2] == 1:
         array = array[:, :, 0]
-    ok, buffer = cv2.imencode(".png", array, png_params(1))
+    ok, buffer = cv2.imencode(".png", array)
     if not ok:
         raise FormatError(f"PNG encoding failed for an image of shape {array.shape} {array.dtype}")
     return bytes(buffer.tobytes())
