@@ -52,184 +52,242 @@ def _shell_order(nx: int, ny: int, nz: int) -> NDArray[np.int16]:
     return order
 
 
+_PAD = 4  # one brick of padding on every side of the grid: a walk entering it has left the grid
+# Bits of the walk's cell array: occupied; "stop, seeing the origin" (padding, the origin's voxel);
+# and per axis the index-0 slab, which stops only a walk that enters it along that axis.
+_OCCUPIED, _STOP, _SLAB0_X, _SLAB0_Y, _SLAB0_Z = 1, 2, 4, 8, 16
+
+
 @nb.njit(cache=True, inline="always")
 def _brick(x: int, y: int, z: int, nby: int, nbz: int) -> int:
-    """Offset of voxel (x, y, z) in the brick layout: 4 x 4 x 4 bricks of 64 bytes (one cache line)."""
+    """Offset of padded voxel (x, y, z) in the brick layout: 4 x 4 x 4 bricks of 64 bytes."""
     return ((((x >> 2) * nby + (y >> 2)) * nbz + (z >> 2)) << 6) | ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)
 
 
-def _to_bricks(grid: NDArray[Any]) -> NDArray[Any]:
-    """(X, Y, Z) array -> flat brick layout, padded to multiples of 4 (walks touch neighbours along
-    every axis; in C order an x step is a new cache line and page, in bricks it mostly is not)."""
-    padded = np.pad(grid, [(0, -n % 4) for n in grid.shape])
+def _padded(dims: tuple[int, int, int]) -> tuple[int, int, int]:
+    """Grid dims with :data:`_PAD` voxels on each side, rounded up to multiples of 4."""
+    return tuple(-(-(n + 2 * _PAD) // 4) * 4 for n in dims)  # type: ignore[return-value]
+
+
+def _to_bricks(grid: NDArray[Any], fill: int = 0) -> NDArray[Any]:
+    """(X, Y, Z) array -> flat brick layout of the padded grid (padding set to ``fill``). Walks touch
+    neighbours along every axis; in C order an x step is a new cache line and page, in bricks it
+    mostly is not."""
+    pads = [(_PAD, p - n - _PAD) for n, p in zip(grid.shape, _padded(grid.shape), strict=True)]
+    padded = np.pad(grid, pads, constant_values=fill)
     bx, by, bz = (n // 4 for n in padded.shape)
     return np.ascontiguousarray(padded.reshape(bx, 4, by, 4, bz, 4).transpose(0, 2, 4, 1, 3, 5)).reshape(-1)
 
 
 def _from_bricks(flat: NDArray[Any], dims: tuple[int, int, int]) -> NDArray[Any]:
-    """Inverse of :func:`_to_bricks`."""
-    bx, by, bz = ((n + 3) // 4 for n in dims)
+    """Inverse of :func:`_to_bricks` (padding dropped)."""
+    bx, by, bz = (n // 4 for n in _padded(dims))
     grid = flat.reshape(bx, by, bz, 4, 4, 4).transpose(0, 3, 1, 4, 2, 5).reshape(4 * bx, 4 * by, 4 * bz)
-    return np.ascontiguousarray(grid[: dims[0], : dims[1], : dims[2]])
+    return np.ascontiguousarray(grid[_PAD : _PAD + dims[0], _PAD : _PAD + dims[1], _PAD : _PAD + dims[2]])
+
+
+def _cells(occupied: NDArray[np.bool_], exit_at_zero: bool) -> NDArray[np.uint8]:
+    """The walk's cell array (brick layout): occupancy, padding as stop, index-0 slab bits."""
+    cells = occupied.astype(np.uint8)
+    if exit_at_zero:
+        cells[0, :, :] |= _SLAB0_X
+        cells[:, 0, :] |= _SLAB0_Y
+        cells[:, :, 0] |= _SLAB0_Z
+    return _to_bricks(cells, fill=_STOP)
 
 
 @nb.njit(cache=True)
 def _walk(
-    occ: NDArray[np.uint8],
-    state: NDArray[np.int8],
-    path: NDArray[np.int64],
-    dims: tuple[int, int, int],
+    cells: NDArray[np.uint8],
+    stamp: NDArray[np.int32],
+    walk: int,
+    nby: int,
+    nbz: int,
     x: int,
     y: int,
     z: int,
     origin: NDArray[np.float32],
-    row: int,
-    exit_at_zero: bool,
 ) -> int:
-    """Walk from voxel (x, y, z) to ``origin`` (voxel units); cache the result on the voxels
-    passed (except those in y row ``row``); return it. ``occ`` and ``state`` are in brick layout."""
-    nx, ny, nz = dims
-    nby, nbz = (ny + 3) // 4, (nz + 3) // 4
-    here = _brick(x, y, z, nby, nbz)
-    if occ[here]:
+    """Walk from voxel (x, y, z) to ``origin`` (voxel units), stamping ``walk`` on the voxels passed
+    before the end; return the result. ``cells`` and ``stamp`` are in (padded) brick layout."""
+    here = _brick(x + _PAD, y + _PAD, z + _PAD, nby, nbz)
+    if cells[here] & _OCCUPIED:
         return _HIDDEN
     dx = origin[0] - np.float32(x + 0.5)
     dy = origin[1] - np.float32(y + 0.5)
     dz = origin[2] - np.float32(z + 0.5)
-    ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])  # truncated, as the reference
     inf = np.float32(np.inf)
     one = np.float32(1.0)
     half = np.float32(0.5)
-    # Stepping towards negative indices the reference stops on reaching index 0 (exit_at_zero); a
-    # walk starting in slab 0 leaves at -1.
-    low = 0 if exit_at_zero else -1
-    sx, outx = (-1, low) if dx < 0 else (1, nx)
-    sy, outy = (-1, low) if dy < 0 else (1, ny)
-    sz, outz = (-1, low) if dz < 0 else (1, nz)
     tdx = one / abs(dx) if dx != 0 else inf
     tdy = one / abs(dy) if dy != 0 else inf
     tdz = one / abs(dz) if dz != 0 else inf
     tx, ty, tz = half * tdx, half * tdy, half * tdz
-    # The brick offset moves by the inner stride, or to the neighbouring brick when the step
-    # crosses a multiple of 4 (inner strides 16, 4, 1; brick strides nby*nbz*64, nbz*64, 64).
+    # A step moves the offset by the inner stride (16, 4, 1), or to the neighbouring brick when the
+    # inner coordinate is at the brick's edge (brick strides nby*nbz*64, nbz*64, 64). Stepping
+    # towards negative indices, entering the index-0 slab stops the walk (the reference's quirk).
     bx, by, bz = nby * nbz * 64, nbz * 64, 64
-    ix, wx, mx = (16, bx - 48, 0) if sx > 0 else (-16, 48 - bx, 3)
-    iy, wy, my = (4, by - 12, 0) if sy > 0 else (-4, 12 - by, 3)
-    iz, wz, mz = (1, bz - 3, 0) if sz > 0 else (-1, 3 - bz, 3)
-    in_grid = 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz
-    end = _brick(ex, ey, ez, nby, nbz) if in_grid else -1
-    n = 0
-    result = _FREE
+    ix, wx, mx, stop_x = (16, bx - 48, 3, _STOP) if dx >= 0 else (-16, 48 - bx, 0, _STOP | _SLAB0_X)
+    iy, wy, my, stop_y = (4, by - 12, 3, _STOP) if dy >= 0 else (-4, 12 - by, 0, _STOP | _SLAB0_Y)
+    iz, wz, mz, stop_z = (1, bz - 3, 3, _STOP) if dz >= 0 else (-1, 3 - bz, 0, _STOP | _SLAB0_Z)
     while True:
-        if y != row:
-            path[n] = here
-            n += 1
+        stamp[here] = walk
         # Ties step z before y before x, as the reference's comparison table does.
         if tx < ty and tx < tz:
-            x += sx
             tx += tdx
-            if x == outx or x < 0:
-                break
-            here += wx if (x & 3) == mx else ix
+            here += wx if ((here >> 4) & 3) == mx else ix
+            cell = cells[here]
+            if cell:
+                if cell & stop_x:
+                    return _FREE
+                if cell & _OCCUPIED:
+                    return _HIDDEN
         elif ty < tz:
-            y += sy
             ty += tdy
-            if y == outy or y < 0:
-                break
-            here += wy if (y & 3) == my else iy
+            here += wy if ((here >> 2) & 3) == my else iy
+            cell = cells[here]
+            if cell:
+                if cell & stop_y:
+                    return _FREE
+                if cell & _OCCUPIED:
+                    return _HIDDEN
         else:
-            z += sz
             tz += tdz
-            if z == outz or z < 0:
-                break
-            here += wz if (z & 3) == mz else iz
-        if here == end:
-            break
-        if occ[here]:
-            result = _HIDDEN
-            break
-    for i in range(n):
-        state[path[i]] = result
-    return result
+            here += wz if (here & 3) == mz else iz
+            cell = cells[here]
+            if cell:
+                if cell & stop_z:
+                    return _FREE
+                if cell & _OCCUPIED:
+                    return _HIDDEN
 
 
 @nb.njit(cache=True)
 def _visit_part(
-    occ: NDArray[np.uint8],
-    state: NDArray[np.int8],
+    cells: NDArray[np.uint8],
+    stamp: NDArray[np.int32],
+    results: NDArray[np.int8],
+    first_walk: int,
     marks: NDArray[np.bool_],
     dims: tuple[int, int, int],
     coords: NDArray[np.int16],
     origin: NDArray[np.float32],
     part: int,
+    row_positions: NDArray[np.int32],
     inherit: bool,
-    exit_at_zero: bool,
     occlusion: bool,
 ) -> int:
-    """Visit, in order, the voxels of ``coords`` with y < row (part 0), y > row (1) or y == row (2).
+    """Visit, in order, the voxels of ``coords`` with y < row (part 0, which also lists the
+    positions of those with y == row in ``row_positions``, -1 after the last), y > row (part 1), or
+    those listed in ``row_positions`` (part 2).
 
-    Occlusion pass: ``marks`` becomes "sees the origin" (the reference's order visits some voxels
-    twice; the later visit decides). Invalid pass: ``marks`` holds the voxels hidden from every
-    origin so far; those are walked, and one seeing this origin leaves (as the reference's
+    Walks of this part are numbered from ``first_walk`` (their results in ``results``); a voxel
+    stamped by one of them inherits its result (the reference's walk cache), anything older is
+    unknown. Occlusion pass: ``marks`` becomes "sees the origin" (the reference's order visits some
+    voxels twice; the later visit decides). Invalid pass: ``marks`` holds the voxels hidden from
+    every origin so far; those are walked, and one seeing this origin leaves (as the reference's
     ``invalid_ = min(invalid_, occludedBy_)``). Returns how many left.
     """
-    nx, ny, nz = dims
-    nby, nbz = (ny + 3) // 4, (nz + 3) // 4
+    nby, nbz = _padded_dims_yz(dims)
     row = int(np.floor(origin[1]))
-    walk_row = row if part != 2 else -1
-    path = np.empty(nx + ny + nz + 4, dtype=np.int64)
+    walk = first_walk
     left = 0
-    for i in range(coords.shape[0]):
+    n_row = 0
+    n = coords.shape[0] if part != 2 else row_positions.shape[0]
+    for k in range(n):
+        i = k
+        if part == 2:
+            i = row_positions[k]
+            if i < 0:
+                break
         x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
-        if (part == 0 and y >= row) or (part == 1 and y <= row) or (part == 2 and y != row):
+        if part == 0 and y >= row:
+            if y == row:
+                row_positions[n_row] = i
+                n_row += 1
             continue
-        here = _brick(x, y, z, nby, nbz)
+        if part == 1 and y <= row:
+            continue
+        here = _brick(x + _PAD, y + _PAD, z + _PAD, nby, nbz)
         if not occlusion and not marks[here]:
             continue
-        cached = state[here] if inherit else _UNKNOWN
-        if cached == _UNKNOWN:
-            cached = _walk(occ, state, path, dims, x, y, z, origin, walk_row, exit_at_zero)
+        result = _UNKNOWN
+        if inherit and stamp[here] >= first_walk:
+            result = results[stamp[here] - first_walk]
+        if result == _UNKNOWN:
+            result = _walk(cells, stamp, walk, nby, nbz, x, y, z, origin)
+            results[walk - first_walk] = result
+            walk += 1
         if occlusion:
-            marks[here] = cached == _FREE
-        elif cached == _FREE:
+            marks[here] = result == _FREE
+        elif result == _FREE:
             marks[here] = False
             left += 1
+    if part == 0 and n_row < row_positions.shape[0]:
+        row_positions[n_row] = -1
     return left
+
+
+@nb.njit(cache=True, inline="always")
+def _padded_dims_yz(dims: tuple[int, int, int]) -> tuple[int, int]:
+    """Bricks along y and z of the padded grid (as :func:`_padded`)."""
+    return (dims[1] + 2 * _PAD + 3) // 4, (dims[2] + 2 * _PAD + 3) // 4
 
 
 @nb.njit(parallel=True, cache=True)
 def _pass(
-    occ: NDArray[np.uint8],
+    cells: NDArray[np.uint8],
+    stamp: NDArray[np.int32],
+    results: NDArray[np.int8],
+    first_walk: int,
     dims: tuple[int, int, int],
     coords: NDArray[np.int16],
     origin: NDArray[np.float32],
     marks: NDArray[np.bool_],
     inherit: bool,
-    exit_at_zero: bool,
     occlusion: bool,
 ) -> int:
     """One origin (voxel units) over the voxels ``coords`` ((M, 3), visiting order), updating
     ``marks`` (flat, brick layout; see :func:`_visit_part`). The halves either side of the origin's
-    y row run in parallel (their walks never enter each other), then the row."""
-    state = np.zeros(occ.size, dtype=np.int8)
-    left = np.zeros(2, dtype=np.int64)
+    y row run in parallel (their walks never enter each other), then the row. Walk numbers
+    ``first_walk + k * (M + 1)`` onwards belong to part k; ``results`` holds 3 * (M + 1)."""
+    nx, ny, nz = dims
+    nby, nbz = _padded_dims_yz(dims)
+    ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])  # truncated, as the reference
+    end = -1
+    saved = np.uint8(0)
+    if 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz:  # reaching the origin's voxel sees it
+        end = _brick(ex + _PAD, ey + _PAD, ez + _PAD, nby, nbz)
+        saved = cells[end]
+        cells[end] = saved | _STOP
+    # The shell order lists a voxel at most twice, so a row holds at most 2 * nx * nz entries.
+    row_positions = np.empty(min(coords.shape[0], 2 * nx * nz), dtype=np.int32)
+    span = coords.shape[0] + 1
+    left = np.zeros(3, dtype=np.int64)
     for part in nb.prange(2):
         left[part] = _visit_part(
-            occ, state, marks, dims, coords, origin, part, inherit, exit_at_zero, occlusion
-        )
-    return left.sum() + _visit_part(
-        occ, state, marks, dims, coords, origin, 2, inherit, exit_at_zero, occlusion
-    )
+            cells, stamp, results[part * span :], first_walk + part * span, marks, dims, coords, origin, part,
+            row_positions, inherit, occlusion,
+        )  # fmt: skip
+    left[2] = _visit_part(
+        cells, stamp, results[2 * span :], first_walk + 2 * span, marks, dims, coords, origin, 2,
+        row_positions, inherit, occlusion,
+    )  # fmt: skip
+    if end >= 0:
+        cells[end] = saved
+    return left.sum()
 
 
 @nb.njit(cache=True)
-def _marked(coords: NDArray[np.int16], marks: NDArray[np.bool_], ny: int, nz: int) -> NDArray[np.int16]:
+def _marked(
+    coords: NDArray[np.int16], marks: NDArray[np.bool_], dims: tuple[int, int, int]
+) -> NDArray[np.int16]:
     """The rows of ``coords`` ((M, 3) indices) whose voxel is marked (brick layout), in order."""
-    nby, nbz = (ny + 3) // 4, (nz + 3) // 4
+    nby, nbz = _padded_dims_yz(dims)
     out = np.empty_like(coords)
     n = 0
     for i in range(coords.shape[0]):
-        if marks[_brick(coords[i, 0], coords[i, 1], coords[i, 2], nby, nbz)]:
+        if marks[_brick(coords[i, 0] + _PAD, coords[i, 1] + _PAD, coords[i, 2] + _PAD, nby, nbz)]:
             out[n] = coords[i]
             n += 1
     return out[:n]
@@ -266,24 +324,42 @@ def occluded_and_invalid(
     ) / (grid.voxel_size)
     inherit = mode == "reference"
     dims = grid.dims
-    occ_bricks = _to_bricks(occ.astype(np.uint8))
+    cells = _cells(occ, exit_at_zero)
+    stamp = np.zeros(cells.size, dtype=np.int32)
     order = _shell_order(*dims)
-    seen = np.zeros(occ_bricks.size, dtype=bool)
-    _pass(occ_bricks, dims, order, origins_vox[0].astype(np.float32), seen, inherit, exit_at_zero, True)
+    results = np.empty(3 * (order.shape[0] + 1), dtype=np.int8)
+    first_walk = 1
+    seen = np.zeros(cells.size, dtype=bool)
+    _pass(
+        cells, stamp, results, first_walk, dims, order, origins_vox[0].astype(np.float32), seen, inherit, True
+    )
     occluded = ~_from_bricks(seen, dims)
     hidden = _to_bricks(occluded & ~occ)
-    remaining = _marked(order, hidden, dims[1], dims[2])
+    remaining = _marked(order, hidden, dims)
     n_hidden = n_listed = remaining.shape[0]
     # A repeated origin is traced again, as the reference does: its walks start only from the hidden
     # voxels, so the walk cache can differ from the first pass and reveal a few more voxels.
     for origin in origins_vox[1:]:
         if n_hidden == 0:
             break
+        first_walk += 3 * (order.shape[0] + 1)  # walks of earlier passes read as unknown
+        if first_walk + 3 * (order.shape[0] + 1) > np.iinfo(np.int32).max:
+            stamp[:] = 0
+            first_walk = 1
         n_hidden -= _pass(
-            occ_bricks, dims, remaining, origin.astype(np.float32), hidden, inherit, exit_at_zero, False
+            cells,
+            stamp,
+            results,
+            first_walk,
+            dims,
+            remaining,
+            origin.astype(np.float32),
+            hidden,
+            inherit,
+            False,
         )
         if n_hidden < 0.75 * n_listed:  # drop the voxels that left once enough have
-            remaining = _marked(remaining, hidden, dims[1], dims[2])
+            remaining = _marked(remaining, hidden, dims)
             n_listed = remaining.shape[0]
     invalid = _from_bricks(hidden, dims)
     return occluded, invalid
