@@ -117,7 +117,7 @@ def main() -> None:
         runs["half"].append(run_child(half, work / "out-half"))
     for name, results in runs.items():
         per_frame = [r["wall"] / r["frames"] for r in results]
-        best = results[per_frame.index(statistics.median(per_frame))]
+        best = results[per_frame.index(statistics.median_low(per_frame))]
         total = sum(best["seconds"].values())
         shares = ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in sorted(best["seconds"].items()))
         scans = args.scans if name == "full" else args.scans // 2

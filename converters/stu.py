@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
 import re
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -42,6 +44,8 @@ DOWNSAMPLE_SCALES = {"1_2": 2, "1_8": 8}
 ANOMALY_RAW_ID = 2
 PoseSource = Literal["auto", "kiss-icp", "file"]
 BinOccupancy = Literal["label", "any"]
+# .bin (current scan), .label (majority raw ids), .occluded, .invalid: (X, Y, Z) grids of one frame
+FrameGrids = tuple[NDArray[np.bool_], NDArray[np.uint16], NDArray[np.bool_], NDArray[np.bool_]]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -148,6 +152,11 @@ class StageTimer:
             yield
         finally:
             self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - start
+
+    def add(self, other: StageTimer) -> None:
+        """Add another timer's seconds (a frame computed on a worker thread)."""
+        for stage, seconds in other.seconds.items():
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + seconds
 
 
 def find_sequences(root: Path) -> dict[str, Path]:
@@ -385,7 +394,8 @@ def voxelize_frame(
     poses: NDArray[np.float64],
     config: StuConfig,
     timer: StageTimer | None = None,
-) -> tuple[NDArray[np.bool_], NDArray[np.uint16], NDArray[np.bool_], NDArray[np.bool_]]:
+    threads: int | None = None,
+) -> FrameGrids:
     """Voxel grids of one output frame.
 
     Args:
@@ -394,6 +404,7 @@ def voxelize_frame(
             t alone: its future list is t itself).
         cache: gated scans.
         poses: (N, 4, 4) LiDAR poses, world = scan 0.
+        threads: threads for the visibility walks (None: numba's default).
 
     Returns:
         ``.bin`` (X, Y, Z) bool of the current scan, ``.label`` majority raw ids, ``.occluded`` and
@@ -421,13 +432,28 @@ def voxelize_frame(
         future = window[1:] or [frame]
         origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in [frame, *future]])
     with timer("visibility"):
-        occluded, invalid = occluded_and_invalid(occupied, origins, grid, mode=config.visibility)
+        occluded, invalid = occluded_and_invalid(
+            occupied, origins, grid, mode=config.visibility, threads=threads
+        )
     return bin_grid, labels, occluded, invalid
+
+
+def _frame_jobs(n_frames: int) -> int:
+    """Frames computed at once: one per core (at most 4, each holds its own grids), walks then run on
+    one thread each, which uses the cores better than the two halves of one frame's walks."""
+    return max(1, min(4, os.cpu_count() or 1, n_frames))
+
+
+def _done(value: Any) -> Future[Any]:
+    """A completed future holding ``value`` (the sequential path of the frame pipeline)."""
+    future: Future[Any] = Future()
+    future.set_result(value)
+    return future
 
 
 def _write_frame(
     paths: dict[str, Path],
-    grids: tuple[NDArray[np.bool_], NDArray[np.uint16], NDArray[np.bool_], NDArray[np.bool_]],
+    grids: FrameGrids,
     label_map: LabelMap,
     grid: VoxelGridSpec,
 ) -> None:
@@ -591,21 +617,54 @@ def convert_sequence(
     stats: list[FrameStats] = []
     skipped_unlabelled: list[int] = []
     written = reused = 0
-    for done, frame in enumerate(frames):
-        window = [frame, *range(frame + 1, min(n_scans, frame + config.future + 1))]
-        paths = _frame_paths(out_seq, labels_dir, frame)
-        if resume and all(p.exists() for p in paths.values()):
-            current = cache.get(frame)
-            stats.append(_stats_from_files(frame, paths, current.n_raw, len(window), config.grid))
-            images.write(frame, False)  # an interrupted run may have stopped before the image
-            reused += 1
-        else:
-            cache.evict_before(frame)
-            if sequence.labels is not None and not any(cache.get(s).labelled for s in window[1:] or window):
-                skipped_unlabelled.append(frame)
+    computing: dict[int, Future[tuple[FrameGrids, StageTimer]]] = {}
+    jobs = _frame_jobs(len(frames))
+    pool = ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="stu-frame") if jobs > 1 else None
+
+    def window_of(frame: int) -> list[int]:
+        return [frame, *range(frame + 1, min(n_scans, frame + config.future + 1))]
+
+    def compute(frame: int) -> tuple[FrameGrids, StageTimer]:
+        frame_timer = StageTimer()
+        threads = None if pool is None else 1  # frames in parallel, each walk on one thread
+        return voxelize_frame(
+            frame, window_of(frame), cache, poses, config, frame_timer, threads
+        ), frame_timer
+
+    def start(frame: int) -> None:
+        for scan_index in window_of(frame):  # read in this thread; the workers only look scans up
+            cache.get(scan_index)
+        computing[frame] = pool.submit(compute, frame) if pool is not None else _done(compute(frame))
+
+    def needs_compute(frame: int) -> bool:
+        if resume and all(p.exists() for p in _frame_paths(out_seq, labels_dir, frame).values()):
+            return False
+        window = window_of(frame)
+        return sequence.labels is None or any(cache.get(s).labelled for s in window[1:] or window)
+
+    todo = (f for f in frames if needs_compute(f))  # lazy: reads scans only as frames start
+    try:
+        for _ in range(jobs):
+            if (frame := next(todo, None)) is not None:
+                start(frame)
+        for done, frame in enumerate(frames):
+            window = window_of(frame)
+            paths = _frame_paths(out_seq, labels_dir, frame)
+            if frame not in computing:
+                if resume and all(p.exists() for p in paths.values()):
+                    current = cache.get(frame)
+                    stats.append(_stats_from_files(frame, paths, current.n_raw, len(window), config.grid))
+                    images.write(frame, False)  # an interrupted run may have stopped before the image
+                    reused += 1
+                else:
+                    skipped_unlabelled.append(frame)
                 report("voxelize", done + 1, len(frames))
                 continue
-            grids = voxelize_frame(frame, window, cache, poses, config, timer)
+            grids, frame_timer = computing.pop(frame).result()
+            timer.add(frame_timer)
+            if (frame_next := next(todo, None)) is not None:
+                cache.evict_before(frame)
+                start(frame_next)
             with timer("write"):
                 _write_frame(paths, grids, label_map, config.grid)
             written += 1
@@ -627,7 +686,10 @@ def convert_sequence(
                 recorder.log_voxel_frame(
                     frame, labels, invalid, occluded, poses[frame], image=image, calib=calib, time_s=time_s
                 )
-        report("voxelize", done + 1, len(frames))
+            report("voxelize", done + 1, len(frames))
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     nonfinite = cache.nonfinite_points(n_needed)
     if written or not resume or (read_manifest(out_seq / "manifest.json") or {}).get("complete") is False:

@@ -51,7 +51,7 @@ class ScanFilter:
         return keep
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _accumulate(
     counts: NDArray[np.uint16],
     points: NDArray[np.float32],
@@ -83,7 +83,7 @@ def _accumulate(
             counts[int(fx), int(fy), int(fz), slot] += 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _majority(
     counts: NDArray[np.uint16], values: NDArray[np.int64]
 ) -> tuple[NDArray[np.bool_], NDArray[np.uint16]]:

@@ -234,7 +234,7 @@ def _padded_dims_yz(dims: tuple[int, int, int]) -> tuple[int, int]:
     return (dims[1] + 2 * _PAD + 3) // 4, (dims[2] + 2 * _PAD + 3) // 4
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _pass(
     cells: NDArray[np.uint8],
     stamp: NDArray[np.int32],
@@ -278,7 +278,7 @@ def _pass(
     return left.sum()
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _marked(
     coords: NDArray[np.int16], marks: NDArray[np.bool_], dims: tuple[int, int, int]
 ) -> NDArray[np.int16]:
@@ -299,6 +299,7 @@ def occluded_and_invalid(
     grid: VoxelGridSpec,
     mode: VisibilityMode = "reference",
     exit_at_zero: bool = True,
+    threads: int | None = None,
 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """The ``.occluded`` and ``.invalid`` grids of one output frame.
 
@@ -309,6 +310,9 @@ def occluded_and_invalid(
         grid: the grid geometry.
         mode: ``reference`` or ``exact`` (see the module docstring).
         exit_at_zero: stop walks at index 0 when stepping towards negative indices (reference).
+        threads: threads for the two halves' walks in the calling thread, at most its current
+            number (None: numba's setting;
+            1 when frames are computed in parallel). Results do not depend on it.
 
     Returns:
         occluded (X, Y, Z) bool (hidden from origin 0, or occupied) and invalid (X, Y, Z) bool
@@ -322,8 +326,23 @@ def occluded_and_invalid(
     origins_vox = (
         np.atleast_2d(np.asarray(origins, dtype=np.float64))[:, :3] - np.asarray(grid.min_corner)
     ) / (grid.voxel_size)
-    inherit = mode == "reference"
-    dims = grid.dims
+    previous = nb.get_num_threads()  # numba's thread count is per calling thread
+    if threads is not None:
+        nb.set_num_threads(max(1, min(threads, previous)))
+    try:
+        return _occluded_and_invalid(occ, origins_vox, grid.dims, mode == "reference", exit_at_zero)
+    finally:
+        nb.set_num_threads(previous)
+
+
+def _occluded_and_invalid(
+    occ: NDArray[np.bool_],
+    origins_vox: NDArray[np.float64],
+    dims: tuple[int, int, int],
+    inherit: bool,
+    exit_at_zero: bool,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """:func:`occluded_and_invalid` with origins in voxel units (K, 3) and a validated grid."""
     cells = _cells(occ, exit_at_zero)
     stamp = np.zeros(cells.size, dtype=np.int32)
     order = _shell_order(*dims)

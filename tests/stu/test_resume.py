@@ -162,3 +162,17 @@ def test_outputs_are_written_atomically(tmp_path: Path, monkeypatch: pytest.Monk
     no_temporary_files(out)
     assert not (out / "5" / "voxels" / "000000.occluded").exists()
     assert written_frames(out, "5") == []  # .label is written last: the frame is not listed
+
+
+@pytest.mark.parametrize("jobs", [1, 3])
+def test_frames_computed_in_parallel_or_one_by_one_are_identical(
+    first_run: FirstRun, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, jobs: int
+) -> None:
+    root, out, files, contents = first_run
+    monkeypatch.setattr("converters.stu._frame_jobs", lambda n_frames: min(jobs, n_frames))
+    other = tmp_path / f"out_{jobs}"
+    result = convert(root, other)
+    assert result.written == N_SCANS
+    for path in files:
+        if path.name != "manifest.json":
+            assert (other / path.relative_to(out)).read_bytes() == contents[path], path
