@@ -394,7 +394,6 @@ def voxelize_frame(
     poses: NDArray[np.float64],
     config: StuConfig,
     timer: StageTimer | None = None,
-    threads: int | None = None,
 ) -> FrameGrids:
     """Voxel grids of one output frame.
 
@@ -404,7 +403,6 @@ def voxelize_frame(
             t alone: its future list is t itself).
         cache: gated scans.
         poses: (N, 4, 4) LiDAR poses, world = scan 0.
-        threads: threads for the visibility walks (None: numba's default).
 
     Returns:
         ``.bin`` (X, Y, Z) bool of the current scan, ``.label`` majority raw ids, ``.occluded`` and
@@ -432,16 +430,14 @@ def voxelize_frame(
         future = window[1:] or [frame]
         origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in [frame, *future]])
     with timer("visibility"):
-        occluded, invalid = occluded_and_invalid(
-            occupied, origins, grid, mode=config.visibility, threads=threads
-        )
+        occluded, invalid = occluded_and_invalid(occupied, origins, grid, mode=config.visibility)
     return bin_grid, labels, occluded, invalid
 
 
 def _frame_jobs(n_frames: int) -> int:
-    """Frames computed at once: one per core (at most 4, each holds its own grids), walks then run on
-    one thread each, which uses the cores better than the two halves of one frame's walks."""
-    return max(1, min(4, os.cpu_count() or 1, n_frames))
+    """Frames computed at once: one per core (at most 8; each holds its own grids, ~50-150 MB). A
+    frame's visibility walks are sequential (the reference's order), so frames are the parallel unit."""
+    return max(1, min(8, os.cpu_count() or 1, n_frames))
 
 
 def _done(value: Any) -> Future[Any]:
@@ -623,10 +619,7 @@ def convert_sequence(
 
     def compute(frame: int) -> tuple[FrameGrids, StageTimer]:
         frame_timer = StageTimer()
-        threads = None if pool is None else 1  # frames in parallel, each walk on one thread
-        return voxelize_frame(
-            frame, window_of(frame), cache, poses, config, frame_timer, threads
-        ), frame_timer
+        return voxelize_frame(frame, window_of(frame), cache, poses, config, frame_timer), frame_timer
 
     def start(frame: int) -> None:
         for scan_index in window_of(frame):  # read in this thread; the workers only look scans up

@@ -15,8 +15,9 @@ Modes:
 - ``reference`` (default): as ``gen_data``, every voxel a walk passes through before its end takes
   that walk's result, and a voxel that already has a result from this origin is not walked again.
 - ``exact``: every voxel is walked from its own centre (the clean definition; slower).
-The two halves of the grid either side of the origin's y row run on two threads (walks never cross
-that row; the row is walked last), so results do not depend on thread timing.
+One frame's walks run on one thread, in the reference's order (each origin's pass depends on the
+walk cache of its own visits and on the voxels left hidden by the earlier origins); converters run
+frames in parallel instead.
 """
 
 from __future__ import annotations
@@ -162,52 +163,47 @@ def _walk(
                     return _HIDDEN
 
 
-@nb.njit(cache=True)
-def _visit_part(
+@nb.njit(cache=True, inline="always")
+def _padded_dims_yz(dims: tuple[int, int, int]) -> tuple[int, int]:
+    """Bricks along y and z of the padded grid (as :func:`_padded`)."""
+    return (dims[1] + 2 * _PAD + 3) // 4, (dims[2] + 2 * _PAD + 3) // 4
+
+
+@nb.njit(cache=True, nogil=True)
+def _pass(
     cells: NDArray[np.uint8],
     stamp: NDArray[np.int32],
     results: NDArray[np.int8],
     first_walk: int,
-    marks: NDArray[np.bool_],
     dims: tuple[int, int, int],
     coords: NDArray[np.int16],
     origin: NDArray[np.float32],
-    part: int,
-    row_positions: NDArray[np.int32],
+    marks: NDArray[np.bool_],
     inherit: bool,
     occlusion: bool,
 ) -> int:
-    """Visit, in order, the voxels of ``coords`` with y < row (part 0, which also lists the
-    positions of those with y == row in ``row_positions``, -1 after the last), y > row (part 1), or
-    those listed in ``row_positions`` (part 2).
+    """One origin (voxel units): visit, in order, the voxels ``coords`` ((M, 3) indices).
 
-    Walks of this part are numbered from ``first_walk`` (their results in ``results``); a voxel
-    stamped by one of them inherits its result (the reference's walk cache), anything older is
-    unknown. Occlusion pass: ``marks`` becomes "sees the origin" (the reference's order visits some
-    voxels twice; the later visit decides). Invalid pass: ``marks`` holds the voxels hidden from
-    every origin so far; those are walked, and one seeing this origin leaves (as the reference's
-    ``invalid_ = min(invalid_, occludedBy_)``). Returns how many left.
+    Walks are numbered from ``first_walk`` (their results in ``results``, M long); a voxel stamped
+    by one of them inherits its result (the reference's walk cache), anything older is unknown.
+    Occlusion pass: ``marks`` (flat, brick layout) becomes "sees the origin" (the reference's order
+    visits some voxels twice; the later visit decides). Invalid pass: ``marks`` holds the voxels
+    hidden from every origin so far; those are walked, and one seeing this origin leaves (as the
+    reference's ``invalid_ = min(invalid_, occludedBy_)``). Returns how many left.
     """
+    nx, ny, nz = dims
     nby, nbz = _padded_dims_yz(dims)
-    row = int(np.floor(origin[1]))
+    ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])  # truncated, as the reference
+    end = -1
+    saved = np.uint8(0)
+    if 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz:  # reaching the origin's voxel sees it
+        end = _brick(ex + _PAD, ey + _PAD, ez + _PAD, nby, nbz)
+        saved = cells[end]
+        cells[end] = saved | _STOP
     walk = first_walk
     left = 0
-    n_row = 0
-    n = coords.shape[0] if part != 2 else row_positions.shape[0]
-    for k in range(n):
-        i = k
-        if part == 2:
-            i = row_positions[k]
-            if i < 0:
-                break
+    for i in range(coords.shape[0]):
         x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
-        if part == 0 and y >= row:
-            if y == row:
-                row_positions[n_row] = i
-                n_row += 1
-            continue
-        if part == 1 and y <= row:
-            continue
         here = _brick(x + _PAD, y + _PAD, z + _PAD, nby, nbz)
         if not occlusion and not marks[here]:
             continue
@@ -223,59 +219,9 @@ def _visit_part(
         elif result == _FREE:
             marks[here] = False
             left += 1
-    if part == 0 and n_row < row_positions.shape[0]:
-        row_positions[n_row] = -1
-    return left
-
-
-@nb.njit(cache=True, inline="always")
-def _padded_dims_yz(dims: tuple[int, int, int]) -> tuple[int, int]:
-    """Bricks along y and z of the padded grid (as :func:`_padded`)."""
-    return (dims[1] + 2 * _PAD + 3) // 4, (dims[2] + 2 * _PAD + 3) // 4
-
-
-@nb.njit(parallel=True, cache=True, nogil=True)
-def _pass(
-    cells: NDArray[np.uint8],
-    stamp: NDArray[np.int32],
-    results: NDArray[np.int8],
-    first_walk: int,
-    dims: tuple[int, int, int],
-    coords: NDArray[np.int16],
-    origin: NDArray[np.float32],
-    marks: NDArray[np.bool_],
-    inherit: bool,
-    occlusion: bool,
-) -> int:
-    """One origin (voxel units) over the voxels ``coords`` ((M, 3), visiting order), updating
-    ``marks`` (flat, brick layout; see :func:`_visit_part`). The halves either side of the origin's
-    y row run in parallel (their walks never enter each other), then the row. Walk numbers
-    ``first_walk + k * (M + 1)`` onwards belong to part k; ``results`` holds 3 * (M + 1)."""
-    nx, ny, nz = dims
-    nby, nbz = _padded_dims_yz(dims)
-    ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])  # truncated, as the reference
-    end = -1
-    saved = np.uint8(0)
-    if 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz:  # reaching the origin's voxel sees it
-        end = _brick(ex + _PAD, ey + _PAD, ez + _PAD, nby, nbz)
-        saved = cells[end]
-        cells[end] = saved | _STOP
-    # The shell order lists a voxel at most twice, so a row holds at most 2 * nx * nz entries.
-    row_positions = np.empty(min(coords.shape[0], 2 * nx * nz), dtype=np.int32)
-    span = coords.shape[0] + 1
-    left = np.zeros(3, dtype=np.int64)
-    for part in nb.prange(2):
-        left[part] = _visit_part(
-            cells, stamp, results[part * span :], first_walk + part * span, marks, dims, coords, origin, part,
-            row_positions, inherit, occlusion,
-        )  # fmt: skip
-    left[2] = _visit_part(
-        cells, stamp, results[2 * span :], first_walk + 2 * span, marks, dims, coords, origin, 2,
-        row_positions, inherit, occlusion,
-    )  # fmt: skip
     if end >= 0:
         cells[end] = saved
-    return left.sum()
+    return left
 
 
 @nb.njit(cache=True, nogil=True)
@@ -299,7 +245,6 @@ def occluded_and_invalid(
     grid: VoxelGridSpec,
     mode: VisibilityMode = "reference",
     exit_at_zero: bool = True,
-    threads: int | None = None,
 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """The ``.occluded`` and ``.invalid`` grids of one output frame.
 
@@ -310,9 +255,6 @@ def occluded_and_invalid(
         grid: the grid geometry.
         mode: ``reference`` or ``exact`` (see the module docstring).
         exit_at_zero: stop walks at index 0 when stepping towards negative indices (reference).
-        threads: threads for the two halves' walks in the calling thread, at most its current
-            number (None: numba's setting;
-            1 when frames are computed in parallel). Results do not depend on it.
 
     Returns:
         occluded (X, Y, Z) bool (hidden from origin 0, or occupied) and invalid (X, Y, Z) bool
@@ -326,29 +268,14 @@ def occluded_and_invalid(
     origins_vox = (
         np.atleast_2d(np.asarray(origins, dtype=np.float64))[:, :3] - np.asarray(grid.min_corner)
     ) / (grid.voxel_size)
-    previous = nb.get_num_threads()  # numba's thread count is per calling thread
-    if threads is not None:
-        nb.set_num_threads(max(1, min(threads, previous)))
-    try:
-        return _occluded_and_invalid(occ, origins_vox, grid.dims, mode == "reference", exit_at_zero)
-    finally:
-        nb.set_num_threads(previous)
-
-
-def _occluded_and_invalid(
-    occ: NDArray[np.bool_],
-    origins_vox: NDArray[np.float64],
-    dims: tuple[int, int, int],
-    inherit: bool,
-    exit_at_zero: bool,
-) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """:func:`occluded_and_invalid` with origins in voxel units (K, 3) and a validated grid."""
+    dims = grid.dims
     cells = _cells(occ, exit_at_zero)
     stamp = np.zeros(cells.size, dtype=np.int32)
     order = _shell_order(*dims)
-    results = np.empty(3 * (order.shape[0] + 1), dtype=np.int8)
+    results = np.empty(order.shape[0], dtype=np.int8)
     first_walk = 1
     seen = np.zeros(cells.size, dtype=bool)
+    inherit = mode == "reference"
     _pass(
         cells, stamp, results, first_walk, dims, order, origins_vox[0].astype(np.float32), seen, inherit, True
     )
@@ -361,8 +288,8 @@ def _occluded_and_invalid(
     for origin in origins_vox[1:]:
         if n_hidden == 0:
             break
-        first_walk += 3 * (order.shape[0] + 1)  # walks of earlier passes read as unknown
-        if first_walk + 3 * (order.shape[0] + 1) > np.iinfo(np.int32).max:
+        first_walk += order.shape[0]  # walks of earlier passes read as unknown
+        if first_walk > np.iinfo(np.int32).max - order.shape[0]:
             stamp[:] = 0
             first_walk = 1
         n_hidden -= _pass(
@@ -380,5 +307,4 @@ def _occluded_and_invalid(
         if n_hidden < 0.75 * n_listed:  # drop the voxels that left once enough have
             remaining = _marked(remaining, hidden, dims)
             n_listed = remaining.shape[0]
-    invalid = _from_bricks(hidden, dims)
-    return occluded, invalid
+    return occluded, _from_bricks(hidden, dims)
