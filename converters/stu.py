@@ -634,7 +634,9 @@ def convert_sequence(
 
     todo = (f for f in frames if needs_compute(f))  # lazy: reads scans only as frames start
     try:
-        for _ in range(jobs):
+        # Frames differ in cost (fewer future scans near the end): with twice as many started as
+        # workers, a worker that finishes early takes the next frame while an older one still runs.
+        for _ in range(2 * jobs if pool is not None else 1):
             if (frame := next(todo, None)) is not None:
                 start(frame)
         for done, frame in enumerate(frames):
