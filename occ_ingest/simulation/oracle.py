@@ -1,0 +1,261 @@
+"""Voxelization oracle: which voxels count as observed, and the scores on them.
+
+Two definitions of "observed" for comparing a voxelized frame with the scene's ground-truth
+occupancy (``ground_truth/occupancy``), both in the grid of the frame's LiDAR frame:
+
+- **sight mask** (:func:`sight_mask`): the voxelizer's ``~.invalid``, minus the ground-truth
+  surface voxels that no sensor pose of the window can see (``in_line_of_sight``: a ray cast
+  through the real scene, within the sensor's vertical field of view and the range gate). It asks
+  "could the sensor have seen this surface?", so a surface the beams happen to miss (beam spacing,
+  fading far returns) still counts.
+- **ray mask** (:func:`lidar_ray_mask`, the Occ3D-style LiDAR visibility mask): a voxel is
+  observed when a ray of the window's scans, from the scan's sensor origin to one of its returned
+  points (the points the aggregation uses: same range gate and ego box), passes through it or ends
+  in it. It asks "did a measurement touch this voxel?"; voxels that no beam reached are left out.
+
+The ray traversal is the Amanatides-Woo 3D DDA in voxel units over the closed segment
+origin -> point clipped to the grid box; it is an evaluation mask, not part of the ``stu`` output
+(the output's ``.invalid`` comes from ``occ_ingest.visibility``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from occ_ingest.errors import ConfigError
+from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
+from occ_ingest.simulation.groundtruth import in_line_of_sight
+from occ_ingest.simulation.raycast import Raycaster
+
+ANOMALY = 2
+
+
+@nb.njit(cache=True, inline="always")
+def _trace_one(
+    ox: float,
+    oy: float,
+    oz: float,
+    ex: float,
+    ey: float,
+    ez: float,
+    nx: int,
+    ny: int,
+    nz: int,
+    mask: NDArray[np.uint8],
+) -> None:  # pragma: no cover - compiled
+    """Mark the voxels of the closed segment o -> e (voxel units, grid box [0, n) per axis)."""
+    dx, dy, dz = ex - ox, ey - oy, ez - oz
+    t0, t1 = 0.0, 1.0
+    # Clip the segment to the box by slabs; a segment parallel to a slab must lie inside it.
+    for o, d, n in ((ox, dx, nx), (oy, dy, ny), (oz, dz, nz)):
+        if d == 0.0:
+            if o < 0.0 or o >= n:
+                return
+        else:
+            ta = (0.0 - o) / d
+            tb = (n - o) / d
+            if ta > tb:
+                ta, tb = tb, ta
+            t0 = max(t0, ta)
+            t1 = min(t1, tb)
+    if t0 > t1:
+        return
+    sx, sy, sz = ox + t0 * dx, oy + t0 * dy, oz + t0 * dz
+    x = min(max(int(np.floor(sx)), 0), nx - 1)
+    y = min(max(int(np.floor(sy)), 0), ny - 1)
+    z = min(max(int(np.floor(sz)), 0), nz - 1)
+    inf = np.inf
+    if dx > 0:
+        stx, tdx, tx = 1, 1.0 / dx, (x + 1 - ox) / dx
+    elif dx < 0:
+        stx, tdx, tx = -1, -1.0 / dx, (x - ox) / dx
+    else:
+        stx, tdx, tx = 0, inf, inf
+    if dy > 0:
+        sty, tdy, ty = 1, 1.0 / dy, (y + 1 - oy) / dy
+    elif dy < 0:
+        sty, tdy, ty = -1, -1.0 / dy, (y - oy) / dy
+    else:
+        sty, tdy, ty = 0, inf, inf
+    if dz > 0:
+        stz, tdz, tz = 1, 1.0 / dz, (z + 1 - oz) / dz
+    elif dz < 0:
+        stz, tdz, tz = -1, -1.0 / dz, (z - oz) / dz
+    else:
+        stz, tdz, tz = 0, inf, inf
+    while True:
+        mask[(x * ny + y) * nz + z] = 1
+        if tx <= ty and tx <= tz:
+            if tx > t1:
+                return
+            x += stx
+            tx += tdx
+            if x < 0 or x >= nx:
+                return
+        elif ty <= tz:
+            if ty > t1:
+                return
+            y += sty
+            ty += tdy
+            if y < 0 or y >= ny:
+                return
+        else:
+            if tz > t1:
+                return
+            z += stz
+            tz += tdz
+            if z < 0 or z >= nz:
+                return
+
+
+@nb.njit(cache=True, parallel=True)
+def _trace_scan(
+    points: NDArray[np.float32],
+    transform: NDArray[np.float64],
+    min_corner: NDArray[np.float64],
+    inv_voxel: float,
+    dims: NDArray[np.int64],
+    mask: NDArray[np.uint8],
+) -> None:  # pragma: no cover - compiled
+    """Rays from the scan origin (``transform``'s translation) to each point moved by ``transform``.
+
+    Chunks of points run in parallel; they only ever write 1 into ``mask`` (flat, C order), so the
+    result does not depend on thread timing.
+    """
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ox = (transform[0, 3] - min_corner[0]) * inv_voxel
+    oy = (transform[1, 3] - min_corner[1]) * inv_voxel
+    oz = (transform[2, 3] - min_corner[2]) * inv_voxel
+    n = points.shape[0]
+    chunks = 64
+    for c in nb.prange(chunks):
+        for i in range(c * n // chunks, (c + 1) * n // chunks):
+            px, py, pz = np.float64(points[i, 0]), np.float64(points[i, 1]), np.float64(points[i, 2])
+            qx = transform[0, 0] * px + transform[0, 1] * py + transform[0, 2] * pz + transform[0, 3]
+            qy = transform[1, 0] * px + transform[1, 1] * py + transform[1, 2] * pz + transform[1, 3]
+            qz = transform[2, 0] * px + transform[2, 1] * py + transform[2, 2] * pz + transform[2, 3]
+            _trace_one(
+                ox,
+                oy,
+                oz,
+                (qx - min_corner[0]) * inv_voxel,
+                (qy - min_corner[1]) * inv_voxel,
+                (qz - min_corner[2]) * inv_voxel,
+                nx,
+                ny,
+                nz,
+                mask,
+            )
+
+
+def lidar_ray_mask(
+    scans: Sequence[NDArray[np.floating]],
+    T_grid_scans: NDArray[np.floating],
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+) -> NDArray[np.bool_]:
+    """Occ3D-style LiDAR visibility mask: (X, Y, Z) bool, True where a ray passes through or ends.
+
+    Args:
+        scans: K point arrays (N_k, >=3), metres, each in its own scan's LiDAR frame (already
+            gated as the aggregation gates them).
+        T_grid_scans: (K, 4, 4) transforms scan frame -> grid frame; the ray of scan k starts at
+            its translation (the sensor origin) and ends at the moved point.
+        grid: the voxel grid.
+
+    The ray is the closed segment origin -> point clipped to the grid box: the parts outside the
+    grid are ignored (a ray starting outside still marks the voxels it crosses inside).
+    """
+    transforms = np.asarray(T_grid_scans, dtype=np.float64).reshape(-1, 4, 4)
+    if len(transforms) != len(scans):
+        raise ConfigError(f"{len(scans)} scans but {len(transforms)} transforms")
+    mask = np.zeros(int(np.prod(grid.dims)), dtype=np.uint8)
+    min_corner = np.asarray(grid.min_corner, dtype=np.float64)
+    dims = np.asarray(grid.dims, dtype=np.int64)
+    for points, transform in zip(scans, transforms, strict=True):
+        xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
+        if len(xyz):
+            _trace_scan(
+                xyz, np.ascontiguousarray(transform), min_corner, 1.0 / float(grid.voxel_size), dims, mask
+            )
+    return mask.reshape(grid.dims).astype(bool)
+
+
+def sight_mask(
+    raycaster: Raycaster,
+    truth: NDArray[np.integer],
+    invalid: NDArray[np.bool_],
+    T_world_lidar: NDArray[np.floating],
+    T_world_origins: NDArray[np.floating],
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+    *,
+    elevation: tuple[float, float] | None = None,
+    ranges: tuple[float, float] = (0.0, np.inf),
+) -> NDArray[np.bool_]:
+    """Line-of-sight mask: ``~invalid`` minus the surface voxels of ``truth`` (X, Y, Z, non-zero =
+    surface) that no sensor pose (K, 4, 4) of the window can see (see ``in_line_of_sight``)."""
+    walk = ~np.asarray(invalid, dtype=bool)
+    surface = np.asarray(truth) != 0
+    seen = in_line_of_sight(
+        raycaster, surface & walk, T_world_lidar, T_world_origins, grid, elevation=elevation, ranges=ranges
+    )
+    return walk & ~(surface & ~seen)
+
+
+@dataclass(frozen=True)
+class MaskScore:
+    """Occupancy IoU and anomaly recall of a voxelized frame on the observed voxels of one mask.
+
+    Attributes:
+        intersection, union: voxels occupied in both / either of prediction and truth (observed).
+        anomaly_hits: observed ground-truth anomaly voxels the prediction labels as anomaly.
+        anomaly_total: observed ground-truth anomaly voxels.
+        observed: voxels in the mask.
+    """
+
+    intersection: int
+    union: int
+    anomaly_hits: int
+    anomaly_total: int
+    observed: int
+
+    @property
+    def iou(self) -> float:
+        """intersection / union (1.0 when both are empty)."""
+        return self.intersection / self.union if self.union else 1.0
+
+    @property
+    def recall(self) -> float:
+        """anomaly_hits / anomaly_total (1.0 when there is no observed anomaly voxel)."""
+        return self.anomaly_hits / self.anomaly_total if self.anomaly_total else 1.0
+
+    def __add__(self, other: MaskScore) -> MaskScore:
+        return MaskScore(
+            self.intersection + other.intersection,
+            self.union + other.union,
+            self.anomaly_hits + other.anomaly_hits,
+            self.anomaly_total + other.anomaly_total,
+            self.observed + other.observed,
+        )
+
+
+def score(
+    labels: NDArray[np.integer], truth: NDArray[np.integer], observed: NDArray[np.bool_]
+) -> MaskScore:
+    """Score the voxelizer's labels (X, Y, Z raw ids: 0 empty, 2 anomaly) against the ground-truth
+    occupancy ``truth`` (0 empty, 1 inlier, 2 anomaly) on the ``observed`` voxels."""
+    mask = np.asarray(observed, dtype=bool)
+    predicted = (np.asarray(labels) != 0) & mask
+    expected = (np.asarray(truth) != 0) & mask
+    anomalies = (np.asarray(truth) == ANOMALY) & mask
+    return MaskScore(
+        intersection=int(np.count_nonzero(predicted & expected)),
+        union=int(np.count_nonzero(predicted | expected)),
+        anomaly_hits=int(np.count_nonzero(anomalies & (np.asarray(labels) == ANOMALY))),
+        anomaly_total=int(np.count_nonzero(anomalies)),
+        observed=int(np.count_nonzero(mask)),
+    )
