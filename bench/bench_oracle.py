@@ -5,17 +5,21 @@ there, see ``ensure_sample``), converts it with the release config and the groun
 (``occ-ingest stu --poses file --label-map stu``; resumed when ``--out`` already holds it) and
 scores every output frame against ``ground_truth/occupancy`` on the observed voxels of
 
-- the sight mask (``~.invalid`` minus surfaces no sensor pose of the window can see), and
-- the ray mask (Occ3D-style: voxels a LiDAR ray of the window passes through or ends in).
+- the sight mask (``~.invalid`` minus surfaces no sensor pose of the window can see),
+- the ray mask (Occ3D-style: voxels a LiDAR ray of the window passes through or ends in),
+- and their intersection.
 
-Then, per anomaly object and frame, what each mask misses: the object's distance, its
-ground-truth voxels, how many of the window's points hit it. Timing: the ray mask per frame
-against a naive baseline measured in the same run (numpy sampling of the rays every quarter voxel).
+Then, per anomaly object and frame, why voxels are missed: the object's distance, its ground-truth
+voxels, what each mask keeps and the prediction hits; of the ray mask's misses how many hold a
+surface no pose can see (rays cross only their empty side); of the sight mask's misses how many an
+ideal sensor would hit (the same beam pattern from the same poses, no noise, dropouts or fading)
+and the best angle between a line of sight and the missed surface (grazing faces). Timing: the ray
+mask against a naive baseline in the same run (numpy sampling of the rays every quarter voxel).
 
     PYTHONPATH=$PWD python bench/bench_oracle.py [--root ROOT] [--out DIR] [--kiss]
 
 ``--root`` is an STU root holding ``1/`` simulated with ``--scans``/``--seed`` (default: the sample
-cache). ``--kiss`` also runs kiss-icp on the sequence and prints its drift.
+cache). ``--kiss`` also runs kiss-icp on the sequence and prints its drift (about 1 min).
 """
 
 from __future__ import annotations
@@ -30,27 +34,31 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from occ_ingest.grid import SEMANTIC_KITTI_GRID as GRID
+from occ_ingest.grid import VoxelGridSpec
+
 
 def _load() -> str:
     return "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def _naive_ray_mask(points: NDArray[np.float64], origin: NDArray[np.float64], grid: object) -> NDArray[np.bool_]:
+def _naive_ray_mask(
+    points: NDArray[np.float64], origin: NDArray[np.float64], grid: VoxelGridSpec
+) -> NDArray[np.bool_]:
     """Baseline: sample every ray origin -> point every quarter voxel with numpy (an approximation)."""
-    from occ_ingest.grid import VoxelGridSpec
-
-    assert isinstance(grid, VoxelGridSpec)
     mask = np.zeros(grid.dims, dtype=bool)
     step = grid.voxel_size / 4
     for chunk in np.array_split(points, max(1, len(points) // 2000)):
         ray = chunk - origin
-        length = np.linalg.norm(ray, axis=1)
-        n = int(np.ceil(length.max() / step)) + 1
-        t = np.linspace(0.0, 1.0, n)
-        samples = origin + t[None, :, None] * ray[:, None, :]
+        n = int(np.ceil(np.linalg.norm(ray, axis=1).max() / step)) + 1
+        samples = origin + np.linspace(0.0, 1.0, n)[None, :, None] * ray[:, None, :]
         index, inside = grid.point_to_index(samples.reshape(-1, 3))
         mask[tuple(index[inside].T)] = True
     return mask
+
+
+def _to_grid(points: NDArray[np.floating], T_grid_x: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.asarray(points, dtype=np.float64) @ T_grid_x[:3, :3].T + T_grid_x[:3, 3]
 
 
 def main() -> None:
@@ -63,31 +71,68 @@ def main() -> None:
     args = parser.parse_args()
 
     from converters.stu import StuConfig, convert_sequence, open_sequence
-    from occ_ingest.aggregation import ScanFilter
     from occ_ingest.errors import InputError
     from occ_ingest.formats.poses import read_poses
     from occ_ingest.formats.scan import read_labels, read_scan
     from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
-    from occ_ingest.grid import SEMANTIC_KITTI_GRID as GRID
     from occ_ingest.simulation import SimulationConfig, ensure_sample, read_ground_truth_occupancy
-    from occ_ingest.simulation.lidar import beam_table
+    from occ_ingest.simulation.groundtruth import in_line_of_sight, sample_surface
+    from occ_ingest.simulation.lidar import beam_directions, beam_table, rotate
+    from occ_ingest.simulation.mesh import ANOMALY, SceneMesh
     from occ_ingest.simulation.oracle import MaskScore, lidar_ray_mask, score, sight_mask
     from occ_ingest.simulation.raycast import Raycaster
     from occ_ingest.simulation.sequence import simulated_scene
 
     print(_load())
-    sim = SimulationConfig(scans=args.scans, seed=args.seed)
     t0 = time.perf_counter()
     root = args.root if args.root is not None else ensure_sample("1")
     seq_dir = root / "1"
     print(f"sample {seq_dir} ({time.perf_counter() - t0:.1f} s)")
     config = StuConfig(poses="file", label_map="stu")  # release config: 70 future scans, stride 5
-    scene, _, T_world_lidar = simulated_scene(sim)
+    scene, _, T_world_lidar = simulated_scene(SimulationConfig(scans=args.scans, seed=args.seed))
     written = read_poses(seq_dir / "ground_truth" / "poses_lidar.txt")
     if len(written) != len(T_world_lidar) or not np.allclose(
         written, np.linalg.inv(T_world_lidar[0]) @ T_world_lidar, atol=1e-4
     ):
         raise InputError(f"{seq_dir}: not simulated with --scans {args.scans} --seed {args.seed}")
+    n = len(T_world_lidar)
+    altitudes = beam_table()[0]
+    elevation = (float(altitudes.min()), float(altitudes.max()))
+    gate = config.scan_filter
+    ranges = (gate.min_range, gate.max_range)
+    raycaster = Raycaster(scene.mesh)
+    directions = beam_directions().reshape(-1, 3).astype(np.float32)
+    # Anomaly surface samples with their triangle and its outward normal (for the grazing angles).
+    mesh = scene.mesh
+    anomaly_tris = np.flatnonzero(mesh.triangle_label == ANOMALY)
+    corners = mesh.vertices[mesh.triangles[anomaly_tris]].astype(np.float64)
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True) + 1e-12
+    sample_pts: list[NDArray[np.float32]] = []
+    sample_tri: list[NDArray[np.int64]] = []
+    for i, t in enumerate(anomaly_tris):
+        one = SceneMesh(
+            vertices=mesh.vertices,
+            triangles=mesh.triangles[t : t + 1],
+            triangle_class=mesh.triangle_class[t : t + 1],
+            triangle_label=mesh.triangle_label[t : t + 1],
+            triangle_reflectivity=mesh.triangle_reflectivity[t : t + 1],
+        )
+        lattice, _ = sample_surface(one)
+        sample_pts.append(lattice)
+        sample_tri.append(np.full(len(lattice), i))
+    samples, sample_owner = np.concatenate(sample_pts).astype(np.float64), np.concatenate(sample_tri)
+
+    cache: dict[int, tuple[NDArray[np.float32], NDArray[np.uint32]]] = {}
+
+    def gated(k: int) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+        """Scan k's points (M, 3) and semantic labels (M,) as the aggregation gates them."""
+        if k not in cache:
+            raw = read_scan(seq_dir / "velodyne" / f"{k:06d}.bin")
+            labels = read_labels(seq_dir / "labels" / f"{k:06d}.label", expected_count=len(raw))
+            keep = gate.keep(raw)
+            cache[k] = (np.ascontiguousarray(raw[keep, :3]), (labels[keep] & 0xFFFF).astype(np.uint32))
+        return cache[k]
 
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out if args.out is not None else Path(tmp)
@@ -96,35 +141,15 @@ def main() -> None:
         print(f"stu (ground-truth poses, release config): {time.perf_counter() - t0:.1f} s -> {out / '1'}")
         out_seq = out / "1"
         frames = sorted(int(p.stem) for p in (out_seq / "voxels").glob("*.label"))
-        altitudes = beam_table()[0]
-        elevation = (float(altitudes.min()), float(altitudes.max()))
-        gate = config.scan_filter
-        ranges = (gate.min_range, gate.max_range)
-        raycaster = Raycaster(scene.mesh)
-        n = len(T_world_lidar)
-        cache: dict[int, tuple[NDArray[np.float32], NDArray[np.uint32]]] = {}
-
-        def gated(k: int) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
-            """Scan k's points (M, 3) and labels (M,) as the aggregation gates them."""
-            if k not in cache:
-                raw = read_scan(seq_dir / "velodyne" / f"{k:06d}.bin")
-                labels = read_labels(seq_dir / "labels" / f"{k:06d}.label", expected_count=len(raw))
-                keep = ScanFilter(min_range=gate.min_range, max_range=gate.max_range, ego_box=gate.ego_box).keep(
-                    raw
-                )
-                cache[k] = (np.ascontiguousarray(raw[keep, :3]), labels[keep] & 0xFFFF)
-            return cache[k]
-
-        totals = {"sight": MaskScore(0, 0, 0, 0, 0), "ray": MaskScore(0, 0, 0, 0, 0)}
-        ray_times, sight_times, misses = [], [], []
-        print(
-            "frame window | sight mask: IoU  anomaly | ray mask: IoU  anomaly | observed voxels "
-            "sight / ray / both"
-        )
+        names = ("sight", "ray", "ray & sight")
+        totals = {name: MaskScore(0, 0, 0, 0, 0) for name in names}
+        ray_times, sight_times, rows = [], [], []
+        print("frame window | " + " | ".join(f"{name}: IoU anomaly observed" for name in names))
         for frame in frames:
             for k in [k for k in cache if k < frame]:
                 del cache[k]
             window = [frame, *range(frame + 1, min(n, frame + config.future + 1))]
+            T_grid = np.linalg.inv(T_world_lidar[frame]) @ T_world_lidar[window]
             labels = read_voxel_labels(out_seq / "voxels" / f"{frame:06d}.label")
             invalid = read_voxel_bits(out_seq / "voxels" / f"{frame:06d}.invalid")
             truth = read_ground_truth_occupancy(seq_dir, frame)
@@ -139,104 +164,150 @@ def main() -> None:
                 ranges=ranges,
             )
             sight_times.append(time.perf_counter() - t0)
-            T_grid = np.linalg.inv(T_world_lidar[frame]) @ T_world_lidar[window]
-            scans = [gated(k)[0] for k in window]
             t0 = time.perf_counter()
-            ray = lidar_ray_mask(scans, T_grid, GRID)
+            ray = lidar_ray_mask([gated(k)[0] for k in window], T_grid, GRID)
             ray_times.append(time.perf_counter() - t0)
-            scores = {"sight": score(labels, truth, sight), "ray": score(labels, truth, ray)}
-            for name in totals:
+            scores = {
+                "sight": score(labels, truth, sight),
+                "ray": score(labels, truth, ray),
+                "ray & sight": score(labels, truth, ray & sight),
+            }
+            for name in names:
                 totals[name] = totals[name] + scores[name]
-            s, r = scores["sight"], scores["ray"]
             print(
-                f"{frame:5d} {len(window):6d} | {s.iou:.3f} {s.anomaly_hits:4d}/{s.anomaly_total:<4d} | "
-                f"{r.iou:.3f} {r.anomaly_hits:4d}/{r.anomaly_total:<4d} | "
-                f"{s.observed} / {r.observed} / {int(np.count_nonzero(sight & ray))}"
+                f"{frame:5d} {len(window):6d} | "
+                + " | ".join(
+                    f"{v.iou:.3f} {v.anomaly_hits:4d}/{v.anomaly_total:<4d} {v.observed:8d}"
+                    for v in scores.values()
+                )
             )
-            # Per anomaly object: its ground-truth voxels (nearest object centre), what each mask
-            # keeps of them, how many the prediction labels 2, and the window's points on it.
             anomaly = np.argwhere(truth == 2)
-            if len(anomaly):
-                world = GRID.voxel_centers(anomaly) @ T_world_lidar[frame][:3, :3].T + T_world_lidar[frame][:3, 3]
-                centres = np.asarray([a.center for a in scene.anomalies])
-                owner = np.argmin(np.linalg.norm(world[:, None] - centres[None], axis=2), axis=1)
-                hit = labels[tuple(anomaly.T)] == 2
-                for j in np.unique(owner):
-                    obj = scene.anomalies[j]
-                    mine = owner == j
-                    in_ray, in_sight = ray[tuple(anomaly[mine].T)], sight[tuple(anomaly[mine].T)]
-                    centre = np.append(np.asarray(obj.center), 1.0)
-                    points_on = 0
-                    for k in window:
-                        pts, lab = gated(k)
-                        local = (np.linalg.inv(T_world_lidar[k]) @ centre)[:3]
-                        near = np.linalg.norm(pts - local, axis=1) <= 0.75 * obj.size + 0.2
-                        points_on += int(np.count_nonzero(near & (lab == 2)))
-                    distance = float(np.linalg.norm((np.linalg.inv(T_world_lidar[frame]) @ centre)[:3]))
-                    last = float(np.linalg.norm((np.linalg.inv(T_world_lidar[window[-1]]) @ centre)[:3]))
-                    misses.append(
-                        (
-                            frame,
-                            j,
-                            obj.shape,
-                            obj.size,
-                            distance,
-                            last,
-                            int(mine.sum()),
-                            int(in_sight.sum()),
-                            int((in_sight & hit[mine]).sum()),
-                            int(in_ray.sum()),
-                            int((in_ray & hit[mine]).sum()),
-                            points_on,
-                        )
+            if not len(anomaly):
+                continue
+            # The ideal sensor: the beam pattern from the window's poses, every hit in the range gate
+            # kept (no noise, dropouts or fading); hits on anomaly triangles binned into this grid.
+            ideal = np.zeros(GRID.dims, dtype=bool)
+            for k, T_k in zip(window, T_grid, strict=True):
+                dirs = rotate(directions, T_world_lidar[k][:3, :3])
+                hits = raycaster.cast(np.broadcast_to(T_world_lidar[k][:3, 3], dirs.shape), dirs)
+                ok = (hits.t >= ranges[0]) & (hits.t <= ranges[1]) & (hits.triangle >= 0)
+                ok[ok] = mesh.triangle_label[hits.triangle[ok]] == ANOMALY
+                local = _to_grid(directions[ok] * hits.t[ok, None], T_k)
+                index, inside = GRID.point_to_index(local)
+                ideal[tuple(index[inside].T)] = True
+            hidden = ~in_line_of_sight(
+                raycaster, truth == 2, T_world_lidar[frame], T_world_lidar[window], elevation=elevation,
+                ranges=ranges,
+            )  # fmt: skip
+            inv = np.linalg.inv(T_world_lidar[frame])
+            s_index, s_inside = GRID.point_to_index(_to_grid(samples, inv))
+            s_flat = np.full(len(samples), -1, dtype=np.int64)
+            s_flat[s_inside] = GRID.flat_index(s_index[s_inside])
+            origins = T_world_lidar[window][:, :3, 3]
+            world = GRID.voxel_centers(anomaly) @ T_world_lidar[frame][:3, :3].T + T_world_lidar[frame][:3, 3]
+            centres = np.asarray([a.center for a in scene.anomalies])
+            owner = np.argmin(np.linalg.norm(world[:, None] - centres[None], axis=2), axis=1)
+            for j in np.unique(owner):
+                obj = scene.anomalies[j]
+                vox = anomaly[owner == j]
+                at = tuple(vox.T)
+                hit = labels[at] == 2
+                in_sight, in_ray = sight[at], ray[at]
+                sight_miss, ray_miss = in_sight & ~hit, in_ray & ~hit
+                # Best angle between a line of sight (any window pose) and the surface of each
+                # sight-missed voxel (90 = seen head-on, 0 = edge-on; < 0 = facing away).
+                angles = []
+                for v in vox[sight_miss]:
+                    tris = np.unique(sample_owner[s_flat == GRID.flat_index(v[None])[0]])
+                    if len(tris):
+                        to = origins[None] - corners[tris].mean(axis=1)[:, None]
+                        cos = np.einsum("tj,tpj->tp", normals[tris], to) / np.linalg.norm(to, axis=2)
+                        angles.append(float(np.degrees(np.arcsin(np.clip(cos.max(), -1, 1)))))
+                points_on = 0
+                centre = np.append(np.asarray(obj.center), 1.0)
+                for k in window:
+                    kept, lab = gated(k)
+                    local = (np.linalg.inv(T_world_lidar[k]) @ centre)[:3]
+                    near = np.linalg.norm(kept - local, axis=1) <= 0.75 * obj.size + 0.2
+                    points_on += int(np.count_nonzero(near & (lab == 2)))
+                rows.append(
+                    (
+                        frame,
+                        f"#{j} {obj.shape} {obj.size:.2f} m",
+                        float(np.linalg.norm((inv @ centre)[:3])),
+                        float(np.linalg.norm((np.linalg.inv(T_world_lidar[window[-1]]) @ centre)[:3])),
+                        len(vox),
+                        int(points_on),
+                        f"{int((in_sight & hit).sum())}/{int(in_sight.sum())}",
+                        int((sight_miss & ideal[at]).sum()),
+                        f"{np.median(angles):.1f}" if angles else "-",
+                        f"{int((in_ray & hit).sum())}/{int(in_ray.sum())}",
+                        int((ray_miss & hidden[at]).sum()),
+                        int(sight_miss.sum() + ray_miss.sum()),
                     )
+                )
         for name, total in totals.items():
             print(
                 f"{name} mask, all {len(frames)} frames: IoU {total.iou:.3f} (pooled), anomaly recall "
                 f"{total.anomaly_hits}/{total.anomaly_total} = {total.recall:.3f}"
             )
         print(
-            "per anomaly object and frame (rows with a miss under either mask): frame object shape size "
-            "| distance at the frame / at the window's last scan | GT voxels | sight: observed hit | "
-            "ray: observed hit | window points labelled 2 on it"
+            "per anomaly object and frame with a miss: frame object | distance at the frame / at the "
+            "window's last scan | GT voxels | window points labelled 2 on it | sight: hit/observed, "
+            "misses an ideal sensor hits, median best viewing angle of the misses (deg) | ray: "
+            "hit/observed, misses holding a surface no pose sees"
         )
-        for row in misses:
-            frame, j, shape, size, dist, last, total_vox, ns, hs, nr, hr, pts = row
-            if hs < ns or hr < nr:
+        for row in rows:
+            (
+                frame,
+                obj,
+                dist,
+                last,
+                total_vox,
+                n_points,
+                sight_hits,
+                ideal_hits,
+                angle,
+                ray_hits,
+                hidden_n,
+                n_miss,
+            ) = row
+            if n_miss:
                 print(
-                    f"  {frame:3d} #{j} {shape:7s} {size:.2f} m | {dist:5.1f} / {last:5.1f} m | {total_vox:3d} | "
-                    f"{hs:3d}/{ns:<3d} | {hr:3d}/{nr:<3d} | {pts}"
+                    f"  {frame:3d} {obj:18s} | {dist:5.1f} / {last:5.1f} m | {total_vox:3d} | "
+                    f"{n_points:5d} | "
+                    f"{sight_hits:>7s} {ideal_hits:3d} {angle:>5s} | {ray_hits:>7s} {hidden_n:3d}"
                 )
         print(
-            f"sight mask {statistics.median(sight_times):.2f} s/frame (median), "
-            f"ray mask {statistics.median(ray_times):.2f} s/frame (median, {np.mean([len(window)])} scans max)"
+            f"sight mask {statistics.median(sight_times):.2f} s/frame, ray mask "
+            f"{statistics.median(ray_times):.2f} s/frame (medians; up to {config.future + 1} scans a frame)"
         )
-        # Baseline: numpy sampling of one scan's rays every quarter voxel, against the DDA on the same scan.
-        pts = gated(frames[-1])[0].astype(np.float64)
+        rays = gated(frames[-1])[0].astype(np.float64)
         t0 = time.perf_counter()
-        naive = _naive_ray_mask(pts, np.zeros(3), GRID)
+        naive = _naive_ray_mask(rays, np.zeros(3), GRID)
         naive_s = time.perf_counter() - t0
         dda_s = []
         for _ in range(5):
             t0 = time.perf_counter()
-            dda = lidar_ray_mask([pts], np.eye(4)[None], GRID)
+            dda = lidar_ray_mask([rays], np.eye(4)[None], GRID)
             dda_s.append(time.perf_counter() - t0)
         print(
-            f"one scan ({len(pts)} rays): DDA {1000 * statistics.median(dda_s):.0f} ms, naive numpy sampling "
-            f"{1000 * naive_s:.0f} ms (ratio {naive_s / statistics.median(dda_s):.0f}x; it misses "
-            f"{int(np.count_nonzero(dda & ~naive))} of the DDA's {int(dda.sum())} voxels, adds "
-            f"{int(np.count_nonzero(naive & ~dda))})"
+            f"one scan ({len(rays)} rays): DDA {1000 * statistics.median(dda_s):.0f} ms, naive numpy "
+            f"sampling {1000 * naive_s:.0f} ms (ratio {naive_s / statistics.median(dda_s):.0f}x; the "
+            f"sampling misses {int(np.count_nonzero(dda & ~naive))} of the DDA's {int(dda.sum())} voxels, "
+            f"adds {int(np.count_nonzero(naive & ~dda))})"
         )
     if args.kiss:
         from occ_ingest.odometry import OdometryConfig, estimate_poses
         from occ_ingest.simulation import drift
 
         t0 = time.perf_counter()
-        estimate = estimate_poses([read_scan(seq_dir / f"velodyne/{k:06d}.bin") for k in range(n)], OdometryConfig())
-        report = drift(estimate, written)
+        scans = [read_scan(seq_dir / f"velodyne/{k:06d}.bin") for k in range(n)]
+        report = drift(estimate_poses(scans, OdometryConfig()), written)
         print(
-            f"kiss-icp ({(time.perf_counter() - t0) / n:.3f} s/scan) over {report.path_length:.1f} m: translation "
-            f"drift {100 * report.translation:.3f} %, rotation {report.rotation_deg_per_m:.5f} deg/m"
+            f"kiss-icp ({(time.perf_counter() - t0) / n:.3f} s/scan) over {report.path_length:.1f} m: "
+            f"translation drift {100 * report.translation:.3f} %, rotation "
+            f"{report.rotation_deg_per_m:.5f} deg/m"
         )
     print(_load())
 

@@ -243,9 +243,7 @@ class MaskScore:
         )
 
 
-def score(
-    labels: NDArray[np.integer], truth: NDArray[np.integer], observed: NDArray[np.bool_]
-) -> MaskScore:
+def score(labels: NDArray[np.integer], truth: NDArray[np.integer], observed: NDArray[np.bool_]) -> MaskScore:
     """Score the voxelizer's labels (X, Y, Z raw ids: 0 empty, 2 anomaly) against the ground-truth
     occupancy ``truth`` (0 empty, 1 inlier, 2 anomaly) on the ``observed`` voxels."""
     mask = np.asarray(observed, dtype=bool)

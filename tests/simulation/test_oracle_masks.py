@@ -110,7 +110,6 @@ def _voxel(ix: int, iz: int = 10) -> NDArray[np.bool_]:
     return voxels
 
 
-
 def _seen(
     raycaster: Raycaster,
     ix: int,
@@ -195,7 +194,9 @@ def test_sight_mask_and_score() -> None:
     labels[40, 128, 10] = 2
     labels[30, 0, 0] = 1  # a false positive
     result = score(labels, truth, mask)
-    assert result == MaskScore(intersection=11, union=18, anomaly_hits=1, anomaly_total=1, observed=mask.sum())
+    assert result == MaskScore(
+        intersection=11, union=18, anomaly_hits=1, anomaly_total=1, observed=mask.sum()
+    )
     assert result.iou == pytest.approx(11 / 18) and result.recall == 1.0
     assert (result + result).union == 36
     assert MaskScore(0, 0, 0, 0, 0).iou == 1.0 and MaskScore(0, 0, 0, 0, 0).recall == 1.0
