@@ -7,7 +7,8 @@ angle 2*pi*(1 - j/1024) in the os_lidar frame, which is yawed by 180 degrees fro
 the sensor frame (x forward, y left, z up) the azimuth of beam i in column j is
 pi - 2*pi*j/1024 - azimuth_offset_i. Scans are instantaneous (no motion distortion, like
 deskewed data); points are in range-image order (row = beam from top, then column), and
-no-return pixels are left out.
+no-return pixels are left out. ``LidarSimulator.ideal_scan`` casts the same beams without noise,
+dropouts or fading (the oracle's ideal sensor).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from numpy.typing import NDArray
 
 from occ_ingest.errors import ConfigError
 from occ_ingest.simulation.mesh import SceneMesh
-from occ_ingest.simulation.raycast import Raycaster
+from occ_ingest.simulation.raycast import Hits, Raycaster
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,12 +118,16 @@ class LidarSimulator:
         self.raycaster = Raycaster(mesh)
         self.directions = beam_directions(self.config.columns).reshape(-1, 3).astype(np.float32)
 
+    def _cast(self, T_world_sensor: NDArray[np.floating]) -> tuple[NDArray[np.float32], Hits]:
+        """World directions (R, 3) of every beam of the pattern from the 4x4 pose, and their first hits."""
+        pose = np.asarray(T_world_sensor, dtype=np.float64)
+        dirs_world = rotate(self.directions, pose[:3, :3])
+        return dirs_world, self.raycaster.cast(pose[:3, 3], dirs_world)
+
     def scan(self, T_world_sensor: NDArray[np.floating], rng: np.random.Generator) -> Scan:
         """Simulate one revolution from the 4x4 sensor pose; noise and dropouts drawn from ``rng``."""
         cfg = self.config
-        pose = np.asarray(T_world_sensor, dtype=np.float64)
-        dirs_world = rotate(self.directions, pose[:3, :3])
-        hits = self.raycaster.cast(pose[:3, 3], dirs_world)
+        dirs_world, hits = self._cast(T_world_sensor)
         n = len(hits.t)
         # Draw every random number for every ray, so the stream does not depend on the hits.
         noise = rng.standard_normal(n, dtype=np.float32)
@@ -150,3 +155,21 @@ class LidarSimulator:
         )
         rows, cols = np.divmod(kept, cfg.columns)
         return Scan(points=points, triangle=tri[valid], pixel=np.stack([rows, cols], 1).astype(np.int32))
+
+    def ideal_scan(self, T_world_sensor: NDArray[np.floating]) -> Scan:
+        """The same beams from the same 4x4 pose as :meth:`scan`, from an ideal sensor.
+
+        No range noise, no dropouts and no fading of weak returns: every beam whose first hit lies
+        within [min_range, max_range] returns the exact hit point (os_sensor frame, metres); the
+        intensity is the noise-free one. Deterministic (no random numbers).
+        """
+        cfg = self.config
+        dirs_world, hits = self._cast(T_world_sensor)
+        kept = np.flatnonzero((hits.triangle >= 0) & (hits.t >= cfg.min_range) & (hits.t <= cfg.max_range))
+        tri = hits.triangle[kept]
+        cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal[kept], dirs_world[kept]))
+        points = np.empty((len(kept), 4), dtype=np.float32)
+        points[:, :3] = self.directions[kept] * hits.t[kept, None]
+        points[:, 3] = np.clip(self.mesh.triangle_reflectivity[tri] * (0.55 + 0.45 * cos_inc), 0, 1)
+        rows, cols = np.divmod(kept, cfg.columns)
+        return Scan(points=points, triangle=tri, pixel=np.stack([rows, cols], 1).astype(np.int32))

@@ -1,8 +1,14 @@
 """Voxelization oracle: which voxels count as observed, and the scores on them.
 
-Two definitions of "observed" for comparing a voxelized frame with the scene's ground-truth
-occupancy (``ground_truth/occupancy``), both in the grid of the frame's LiDAR frame:
+Three definitions of "observed" for comparing a voxelized frame with the scene's ground-truth
+occupancy (``ground_truth/occupancy``), all in the grid of the frame's LiDAR frame:
 
+- **sensor mask** (:func:`sensor_mask`, the oracle's definition): a ground-truth occupied voxel is
+  observed when an ideal sensor (the real OS-1-128 beam table from the window's ground-truth poses,
+  no noise, dropouts or fading, the aggregation's range gate and ego box) puts a point in it from
+  at least one scan of the window; a ground-truth empty voxel is observed when it is in the sight
+  mask. A surface the beam pattern cannot sample from any pose of the window (a face seen edge-on
+  between two columns) is not observed; false positives in observed free space still count.
 - **sight mask** (:func:`sight_mask`): the voxelizer's ``~.invalid``, minus the ground-truth
   surface voxels that no sensor pose of the window can see (``in_line_of_sight``: a ray cast
   through the real scene, within the sensor's vertical field of view and the range gate). It asks
@@ -27,9 +33,11 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from occ_ingest.aggregation import ScanFilter
 from occ_ingest.errors import ConfigError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.simulation.groundtruth import in_line_of_sight
+from occ_ingest.simulation.lidar import LidarSimulator
 from occ_ingest.simulation.raycast import Raycaster
 
 ANOMALY = 2
@@ -204,6 +212,60 @@ def sight_mask(
         raycaster, surface & walk, T_world_lidar, T_world_origins, grid, elevation=elevation, ranges=ranges
     )
     return walk & ~(surface & ~seen)
+
+
+def ideal_points(
+    simulator: LidarSimulator, T_world_sensor: NDArray[np.floating], scan_filter: ScanFilter
+) -> NDArray[np.float32]:
+    """Points (N, 3) float32, metres, in the scan's LiDAR frame, of the ideal sensor at the 4x4 pose
+    (:meth:`LidarSimulator.ideal_scan`: every beam's exact first hit), gated by ``scan_filter`` as
+    the aggregation gates a scan (range gate, ego box)."""
+    points = simulator.ideal_scan(T_world_sensor).points[:, :3]
+    return np.ascontiguousarray(points[scan_filter.keep(points)])
+
+
+def point_voxels(
+    scans: Sequence[NDArray[np.floating]],
+    T_grid_scans: NDArray[np.floating],
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+) -> NDArray[np.bool_]:
+    """(X, Y, Z) bool: the voxels holding at least one point of the K scans (N_k, >=3), each in its
+    own LiDAR frame (metres) and moved into the grid frame by T_grid_scans (K, 4, 4)."""
+    transforms = np.asarray(T_grid_scans, dtype=np.float64).reshape(-1, 4, 4)
+    if len(transforms) != len(scans):
+        raise ConfigError(f"{len(scans)} scans but {len(transforms)} transforms")
+    mask = np.zeros(grid.dims, dtype=bool)
+    for points, transform in zip(scans, transforms, strict=True):
+        xyz = np.asarray(points, dtype=np.float64)[:, :3] @ transform[:3, :3].T + transform[:3, 3]
+        index, inside = grid.point_to_index(xyz)
+        mask[tuple(index[inside].T)] = True
+    return mask
+
+
+def sensor_mask(
+    truth: NDArray[np.integer],
+    sight: NDArray[np.bool_],
+    ideal_scans: Sequence[NDArray[np.floating]],
+    T_grid_scans: NDArray[np.floating],
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+) -> NDArray[np.bool_]:
+    """The oracle's observed voxels (X, Y, Z) bool: sampled surfaces and seen free space.
+
+    A ground-truth occupied voxel (``truth`` != 0) is observed when it holds a point of the ideal
+    sensor's scans of the window; a ground-truth empty voxel when it is in ``sight``
+    (:func:`sight_mask`). A voxel the beam pattern cannot sample from any pose of the window is not
+    observed, whatever the real sensor's noise, dropouts and fading do to the points it can sample.
+
+    Args:
+        truth: (X, Y, Z) ground-truth occupancy of the frame (0 empty, 1 inlier, 2 anomaly).
+        sight: (X, Y, Z) the frame's sight mask.
+        ideal_scans: K ideal point arrays (N_k, >=3), metres, each in its own LiDAR frame and
+            gated as the aggregation gates it (:func:`ideal_points`).
+        T_grid_scans: (K, 4, 4) transforms scan frame -> grid frame (ground-truth poses).
+        grid: the voxel grid.
+    """
+    sampled = point_voxels(ideal_scans, T_grid_scans, grid)
+    return np.where(np.asarray(truth) != 0, sampled, np.asarray(sight, dtype=bool))
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
-"""The oracle's observed masks: the LiDAR ray mask (DDA), line of sight through the scene, and the
-scene rebuilt by ``simulated_scene`` for a written sequence."""
+"""The oracle's observed masks: the sensor mask (ideal-sensor samples), the LiDAR ray mask (DDA),
+line of sight through the scene, and the scene rebuilt by ``simulated_scene`` for a written sequence."""
 
 from __future__ import annotations
 
@@ -10,14 +10,24 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from occ_ingest.aggregation import ScanFilter
 from occ_ingest.errors import ConfigError
 from occ_ingest.formats.poses import read_poses
 from occ_ingest.formats.scan import read_scan
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.simulation import read_ground_truth_occupancy
 from occ_ingest.simulation.groundtruth import SurfaceOccupancy, in_line_of_sight
+from occ_ingest.simulation.lidar import LidarSimulator
 from occ_ingest.simulation.mesh import MeshBuilder, SceneMesh
-from occ_ingest.simulation.oracle import MaskScore, lidar_ray_mask, score, sight_mask
+from occ_ingest.simulation.oracle import (
+    MaskScore,
+    ideal_points,
+    lidar_ray_mask,
+    point_voxels,
+    score,
+    sensor_mask,
+    sight_mask,
+)
 from occ_ingest.simulation.raycast import Raycaster
 from occ_ingest.simulation.sequence import simulated_scene
 from tests.simulation.conftest import SHORT
@@ -229,3 +239,62 @@ def test_simulated_scene_rebuilds_the_written_sequence(short_sequence: Path) -> 
     # And so is the ground-truth occupancy of the last scan.
     grid = SurfaceOccupancy(scene.mesh, T_world_lidar, spacing=SHORT.gt_spacing).occupancy(T_world_lidar[-1])
     np.testing.assert_array_equal(grid, read_ground_truth_occupancy(short_sequence, SHORT.scans - 1))
+
+
+def test_sensor_mask_keeps_sampled_surfaces_and_seen_free_space() -> None:
+    truth = np.zeros(SMALL.dims, dtype=np.uint16)
+    truth[5, 2, 1] = 1  # a surface the scan samples
+    truth[6, 2, 1] = 2  # an anomaly surface in sight but without an ideal point
+    truth[7, 3, 2] = 2  # sampled by the second scan only
+    sight = np.zeros(SMALL.dims, dtype=bool)
+    sight[:, :, :2] = True  # free space and surfaces below z = 2 m in sight
+    # Scan 0 at the grid origin; scan 1 shifted by (2, 1, 1): its local (5.5, 2.5, 1.5) lands in (7, 3, 2).
+    shifted = np.eye(4)
+    shifted[:3, 3] = (2.0, 1.0, 1.0)
+    scans = [np.array([[5.5, 2.5, 1.5], [-3.0, 0.0, 0.0]]), np.array([[5.5, 2.5, 1.5, 0.3]], np.float32)]
+    poses = np.stack([np.eye(4), shifted])
+    sampled = point_voxels(scans, poses, SMALL)
+    assert {tuple(int(v) for v in i) for i in np.argwhere(sampled)} == {(5, 2, 1), (7, 3, 2)}
+    mask = sensor_mask(truth, sight, scans, poses, SMALL)
+    assert mask[5, 2, 1] and mask[7, 3, 2]  # sampled surfaces (the second one outside ``sight``)
+    assert not mask[6, 2, 1]  # in sight, but the beams put no point in it
+    assert mask[0, 0, 0] and mask[6, 3, 1] and not mask[0, 0, 3]  # free space: exactly ``sight``
+    assert np.count_nonzero(mask) == np.count_nonzero(sight) - 1 + 1  # minus (6, 2, 1), plus (7, 3, 2)
+    # Scores: the unsampled anomaly is not counted; a false positive in seen free space is.
+    labels = np.zeros_like(truth)
+    labels[5, 2, 1] = 1
+    labels[7, 3, 2] = 2
+    labels[0, 0, 0] = 1
+    result = score(labels, truth, mask)
+    assert (result.intersection, result.union, result.anomaly_hits, result.anomaly_total) == (2, 3, 1, 1)
+    with pytest.raises(ConfigError, match="2 scans but 1 transforms"):
+        point_voxels(scans, np.eye(4)[None], SMALL)
+
+
+def test_sensor_mask_of_a_wall_sampled_by_the_ideal_os1_128() -> None:
+    # A wall whose face is at x = 10.1 m (the middle of voxel row 50), 20 m wide, z -2..4 m, seen by
+    # the ideal sensor at the grid's origin with a 2.5-12 m range gate.
+    builder = MeshBuilder()
+    transform = np.eye(4)
+    transform[:3, 3] = (10.2, 0.0, 1.0)
+    builder.add_box((0.2, 20.0, 6.0), transform, "building", reflectivity=0.05)  # too dark for the real one
+    sim = LidarSimulator(builder.build())
+    gate = ScanFilter(min_range=2.5, max_range=12.0, ego_box=None)
+    points = ideal_points(sim, np.eye(4), gate)
+    assert points.dtype == np.float32 and points.shape[1] == 3
+    np.testing.assert_allclose(points[:, 0], 10.1, atol=1e-4)
+    assert np.linalg.norm(points, axis=1).max() <= 12.0
+    grid = SEMANTIC_KITTI_GRID
+    truth = np.zeros(grid.dims, dtype=np.uint16)
+    truth[50, 78:178, 0:30] = 1  # the face: y -10..10 m, z -2..4 m
+    truth[55, 128, 10] = 2  # behind the wall: no beam reaches it
+    sight = np.ones(grid.dims, dtype=bool)
+    mask = sensor_mask(truth, sight, [points], np.eye(4)[None], grid)
+    index = np.argwhere(truth[50] != 0)
+    centres = grid.voxel_centers(np.column_stack([np.full(len(index), 50), index]))
+    distance = np.linalg.norm(centres, axis=1)
+    observed = mask[50][tuple(index.T)]
+    # Beams are 6 cm apart at 10 m: every face voxel well within 12 m holds a point, none beyond.
+    assert np.all(observed[distance < 11.8]) and not np.any(observed[distance > 12.2])
+    assert 0.2 < observed.mean() < 0.8
+    assert not mask[55, 128, 10] and mask[30, 128, 10] and mask[60, 0, 0]

@@ -72,3 +72,27 @@ def test_lidar_config_validation() -> None:
         LidarConfig(dropout=1.5)
     with pytest.raises(ConfigError, match="lidar ranges must satisfy"):
         LidarConfig(min_range=5, max_range=1)
+
+
+def test_ideal_scan_returns_every_exact_hit_in_range() -> None:
+    # A dark wall at 80 m: the real sensor fades (few returns), the ideal one returns every beam
+    # whose hit lies within the 0.5-120 m range, at the exact range, with no random numbers.
+    sim = LidarSimulator(_wall_scene(80.0, 0.1))
+    ideal = sim.ideal_scan(np.eye(4))
+    dirs = beam_directions(1024).reshape(-1, 3)
+    forward = dirs[:, 0] > 0
+    in_range = forward & (80.0 / np.where(forward, dirs[:, 0], 1.0) <= 120.0)
+    flat = ideal.pixel[:, 0] * 1024 + ideal.pixel[:, 1]
+    np.testing.assert_array_equal(flat, np.flatnonzero(in_range))
+    np.testing.assert_allclose(ideal.points[:, 0], 80.0, atol=1e-4)  # on the wall, no range noise
+    real = sim.scan(np.eye(4), np.random.default_rng(1))
+    assert len(real.points) < 0.5 * len(ideal.points)
+    assert ideal.points.tobytes() == sim.ideal_scan(np.eye(4)).points.tobytes()
+    assert np.all((ideal.points[:, 3] > 0) & (ideal.points[:, 3] <= 0.1))
+    # The min range gates too: of a wall at 0.3 m only the hits 0.5 m away or more return.
+    near = LidarSimulator(_wall_scene(0.3, 0.9)).ideal_scan(np.eye(4)).points
+    hit_range = 0.3 / np.where(forward, dirs[:, 0], 1.0)
+    # Within 100 m a forward beam surely hits the 200 m wide wall; 100-120 m only some do.
+    assert 0 < np.count_nonzero(forward & (hit_range >= 0.5) & (hit_range <= 100)) <= len(near)
+    assert len(near) <= np.count_nonzero(forward & (hit_range >= 0.5) & (hit_range <= 120))
+    assert np.linalg.norm(near[:, :3], axis=1).min() >= 0.5
