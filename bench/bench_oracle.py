@@ -1,20 +1,23 @@
-"""Voxelization oracle on the full default sample: per-frame IoU and anomaly recall under both masks.
+"""Voxelization oracle on the full default sample: per-frame IoU and anomaly recall under each mask.
 
 Simulates the built-in sample (sequence 1: 100 scans, seed 0; reused from the sample cache when
 there, see ``ensure_sample``), converts it with the release config and the ground-truth poses
 (``occ-ingest stu --poses file --label-map stu``; resumed when ``--out`` already holds it) and
 scores every output frame against ``ground_truth/occupancy`` on the observed voxels of
 
+- the sensor mask, the oracle's definition (surfaces: voxels an ideal sensor, the same beams from
+  the window's ground-truth poses without noise, dropouts or fading, puts a point in; free space:
+  the sight mask),
 - the sight mask (``~.invalid`` minus surfaces no sensor pose of the window can see),
 - the ray mask (Occ3D-style: voxels a LiDAR ray of the window passes through or ends in),
 - and their intersection.
 
 Then, per anomaly object and frame, why voxels are missed: the object's distance, its ground-truth
-voxels, what each mask keeps and the prediction hits; of the ray mask's misses how many hold a
-surface no pose can see (rays cross only their empty side); of the sight mask's misses how many an
-ideal sensor would hit (the same beam pattern from the same poses, no noise, dropouts or fading)
-and the best angle between a line of sight and the missed surface (grazing faces). Timing: the ray
-mask against a naive baseline in the same run (numpy sampling of the rays every quarter voxel).
+voxels, what each mask keeps and the prediction hits; of the sight mask's misses how many the
+ideal sensor does not sample (so the sensor mask leaves them out) and the best angle between a line
+of sight and those surfaces (grazing faces); of the ray mask's misses how many hold a surface no
+pose can see (rays cross only their empty side). Timing: the masks per frame, and the ray mask
+against a naive baseline in the same run (numpy sampling of the rays every quarter voxel).
 
     PYTHONPATH=$PWD python bench/bench_oracle.py [--root ROOT] [--out DIR] [--kiss]
 
@@ -77,9 +80,16 @@ def main() -> None:
     from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
     from occ_ingest.simulation import SimulationConfig, ensure_sample, read_ground_truth_occupancy
     from occ_ingest.simulation.groundtruth import in_line_of_sight, sample_surface
-    from occ_ingest.simulation.lidar import beam_directions, beam_table, rotate
+    from occ_ingest.simulation.lidar import LidarSimulator, beam_table
     from occ_ingest.simulation.mesh import ANOMALY, SceneMesh
-    from occ_ingest.simulation.oracle import MaskScore, lidar_ray_mask, score, sight_mask
+    from occ_ingest.simulation.oracle import (
+        MaskScore,
+        ideal_points,
+        lidar_ray_mask,
+        score,
+        sensor_mask,
+        sight_mask,
+    )
     from occ_ingest.simulation.raycast import Raycaster
     from occ_ingest.simulation.sequence import simulated_scene
 
@@ -101,7 +111,7 @@ def main() -> None:
     gate = config.scan_filter
     ranges = (gate.min_range, gate.max_range)
     raycaster = Raycaster(scene.mesh)
-    directions = beam_directions().reshape(-1, 3).astype(np.float32)
+    simulator = LidarSimulator(scene.mesh, SimulationConfig(scans=args.scans, seed=args.seed).lidar)
     # Anomaly surface samples with their triangle and its outward normal (for the grazing angles).
     mesh = scene.mesh
     anomaly_tris = np.flatnonzero(mesh.triangle_label == ANOMALY)
@@ -124,6 +134,16 @@ def main() -> None:
     samples, sample_owner = np.concatenate(sample_pts).astype(np.float64), np.concatenate(sample_tri)
 
     cache: dict[int, tuple[NDArray[np.float32], NDArray[np.uint32]]] = {}
+    ideal_cache: dict[int, NDArray[np.float32]] = {}
+    ideal_times: list[float] = []
+
+    def ideal(k: int) -> NDArray[np.float32]:
+        """The ideal sensor's points of scan k (its LiDAR frame), gated as the aggregation gates."""
+        if k not in ideal_cache:
+            t0 = time.perf_counter()
+            ideal_cache[k] = ideal_points(simulator, T_world_lidar[k], gate)
+            ideal_times.append(time.perf_counter() - t0)
+        return ideal_cache[k]
 
     def gated(k: int) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
         """Scan k's points (M, 3) and semantic labels (M,) as the aggregation gates them."""
@@ -141,13 +161,15 @@ def main() -> None:
         print(f"stu (ground-truth poses, release config): {time.perf_counter() - t0:.1f} s -> {out / '1'}")
         out_seq = out / "1"
         frames = sorted(int(p.stem) for p in (out_seq / "voxels").glob("*.label"))
-        names = ("sight", "ray", "ray & sight")
+        names = ("sensor", "sight", "ray", "ray & sight")
         totals = {name: MaskScore(0, 0, 0, 0, 0) for name in names}
-        ray_times, sight_times, rows = [], [], []
+        ray_times, sight_times, sensor_times, rows = [], [], [], []
         print("frame window | " + " | ".join(f"{name}: IoU anomaly observed" for name in names))
         for frame in frames:
             for k in [k for k in cache if k < frame]:
                 del cache[k]
+            for k in [k for k in ideal_cache if k < frame]:
+                del ideal_cache[k]
             window = [frame, *range(frame + 1, min(n, frame + config.future + 1))]
             T_grid = np.linalg.inv(T_world_lidar[frame]) @ T_world_lidar[window]
             labels = read_voxel_labels(out_seq / "voxels" / f"{frame:06d}.label")
@@ -167,7 +189,12 @@ def main() -> None:
             t0 = time.perf_counter()
             ray = lidar_ray_mask([gated(k)[0] for k in window], T_grid, GRID)
             ray_times.append(time.perf_counter() - t0)
+            ideal_scans = [ideal(k) for k in window]
+            t0 = time.perf_counter()
+            sensor = sensor_mask(truth, sight, ideal_scans, T_grid, GRID)
+            sensor_times.append(time.perf_counter() - t0)
             scores = {
+                "sensor": score(labels, truth, sensor),
                 "sight": score(labels, truth, sight),
                 "ray": score(labels, truth, ray),
                 "ray & sight": score(labels, truth, ray & sight),
@@ -184,17 +211,6 @@ def main() -> None:
             anomaly = np.argwhere(truth == 2)
             if not len(anomaly):
                 continue
-            # The ideal sensor: the beam pattern from the window's poses, every hit in the range gate
-            # kept (no noise, dropouts or fading); hits on anomaly triangles binned into this grid.
-            ideal = np.zeros(GRID.dims, dtype=bool)
-            for k, T_k in zip(window, T_grid, strict=True):
-                dirs = rotate(directions, T_world_lidar[k][:3, :3])
-                hits = raycaster.cast(np.broadcast_to(T_world_lidar[k][:3, 3], dirs.shape), dirs)
-                ok = (hits.t >= ranges[0]) & (hits.t <= ranges[1]) & (hits.triangle >= 0)
-                ok[ok] = mesh.triangle_label[hits.triangle[ok]] == ANOMALY
-                local = _to_grid(directions[ok] * hits.t[ok, None], T_k)
-                index, inside = GRID.point_to_index(local)
-                ideal[tuple(index[inside].T)] = True
             hidden = ~in_line_of_sight(
                 raycaster, truth == 2, T_world_lidar[frame], T_world_lidar[window], elevation=elevation,
                 ranges=ranges,
@@ -212,12 +228,14 @@ def main() -> None:
                 vox = anomaly[owner == j]
                 at = tuple(vox.T)
                 hit = labels[at] == 2
-                in_sight, in_ray = sight[at], ray[at]
-                sight_miss, ray_miss = in_sight & ~hit, in_ray & ~hit
+                in_sensor, in_sight, in_ray = sensor[at], sight[at], ray[at]
+                sensor_miss, sight_miss, ray_miss = in_sensor & ~hit, in_sight & ~hit, in_ray & ~hit
+                unsampled = sight_miss & ~in_sensor
                 # Best angle between a line of sight (any window pose) and the surface of each
-                # sight-missed voxel (90 = seen head-on, 0 = edge-on; < 0 = facing away).
+                # sight-missed voxel the ideal sensor does not sample (90 = head-on, 0 = edge-on;
+                # < 0 = facing away).
                 angles = []
-                for v in vox[sight_miss]:
+                for v in vox[unsampled]:
                     tris = np.unique(sample_owner[s_flat == GRID.flat_index(v[None])[0]])
                     if len(tris):
                         to = origins[None] - corners[tris].mean(axis=1)[:, None]
@@ -238,12 +256,13 @@ def main() -> None:
                         float(np.linalg.norm((np.linalg.inv(T_world_lidar[window[-1]]) @ centre)[:3])),
                         len(vox),
                         int(points_on),
+                        f"{int((in_sensor & hit).sum())}/{int(in_sensor.sum())}",
                         f"{int((in_sight & hit).sum())}/{int(in_sight.sum())}",
-                        int((sight_miss & ideal[at]).sum()),
+                        int(unsampled.sum()),
                         f"{np.median(angles):.1f}" if angles else "-",
                         f"{int((in_ray & hit).sum())}/{int(in_ray.sum())}",
                         int((ray_miss & hidden[at]).sum()),
-                        int(sight_miss.sum() + ray_miss.sum()),
+                        int(sensor_miss.sum() + sight_miss.sum() + ray_miss.sum()),
                     )
                 )
         for name, total in totals.items():
@@ -253,9 +272,9 @@ def main() -> None:
             )
         print(
             "per anomaly object and frame with a miss: frame object | distance at the frame / at the "
-            "window's last scan | GT voxels | window points labelled 2 on it | sight: hit/observed, "
-            "misses an ideal sensor hits, median best viewing angle of the misses (deg) | ray: "
-            "hit/observed, misses holding a surface no pose sees"
+            "window's last scan | GT voxels | window points labelled 2 on it | sensor: hit/observed | "
+            "sight: hit/observed, misses the ideal sensor does not sample, their median best viewing "
+            "angle (deg) | ray: hit/observed, misses holding a surface no pose sees"
         )
         for row in rows:
             (
@@ -265,8 +284,9 @@ def main() -> None:
                 last,
                 total_vox,
                 n_points,
+                sensor_hits,
                 sight_hits,
-                ideal_hits,
+                unsampled_n,
                 angle,
                 ray_hits,
                 hidden_n,
@@ -275,12 +295,14 @@ def main() -> None:
             if n_miss:
                 print(
                     f"  {frame:3d} {obj:18s} | {dist:5.1f} / {last:5.1f} m | {total_vox:3d} | "
-                    f"{n_points:5d} | "
-                    f"{sight_hits:>7s} {ideal_hits:3d} {angle:>5s} | {ray_hits:>7s} {hidden_n:3d}"
+                    f"{n_points:5d} | {sensor_hits:>7s} | "
+                    f"{sight_hits:>7s} {unsampled_n:3d} {angle:>5s} | {ray_hits:>7s} {hidden_n:3d}"
                 )
         print(
-            f"sight mask {statistics.median(sight_times):.2f} s/frame, ray mask "
-            f"{statistics.median(ray_times):.2f} s/frame (medians; up to {config.future + 1} scans a frame)"
+            f"sensor mask {statistics.median(sensor_times):.2f} s/frame plus the ideal scans "
+            f"{statistics.median(ideal_times):.3f} s/scan (each scan cast once), sight mask "
+            f"{statistics.median(sight_times):.2f} s/frame, ray mask {statistics.median(ray_times):.2f} "
+            f"s/frame (medians; up to {config.future + 1} scans a frame)"
         )
         rays = gated(frames[-1])[0].astype(np.float64)
         t0 = time.perf_counter()
