@@ -257,6 +257,7 @@ def main() -> None:
                         len(vox),
                         int(points_on),
                         f"{int((in_sensor & hit).sum())}/{int(in_sensor.sum())}",
+                        int((sensor_miss & (labels[at] == 1)).sum()),
                         f"{int((in_sight & hit).sum())}/{int(in_sight.sum())}",
                         int(unsampled.sum()),
                         f"{np.median(angles):.1f}" if angles else "-",
@@ -272,7 +273,8 @@ def main() -> None:
             )
         print(
             "per anomaly object and frame with a miss: frame object | distance at the frame / at the "
-            "window's last scan | GT voxels | window points labelled 2 on it | sensor: hit/observed | "
+            "window's last scan | GT voxels | window points labelled 2 on it | sensor: hit/observed, misses "
+            "labelled 1 (inlier points outvote; the rest are 0: no or unlabelled points) | "
             "sight: hit/observed, misses the ideal sensor does not sample, their median best viewing "
             "angle (deg) | ray: hit/observed, misses holding a surface no pose sees"
         )
@@ -285,6 +287,7 @@ def main() -> None:
                 total_vox,
                 n_points,
                 sensor_hits,
+                outvoted,
                 sight_hits,
                 unsampled_n,
                 angle,
@@ -295,7 +298,7 @@ def main() -> None:
             if n_miss:
                 print(
                     f"  {frame:3d} {obj:18s} | {dist:5.1f} / {last:5.1f} m | {total_vox:3d} | "
-                    f"{n_points:5d} | {sensor_hits:>7s} | "
+                    f"{n_points:5d} | {sensor_hits:>7s} {outvoted:3d} | "
                     f"{sight_hits:>7s} {unsampled_n:3d} {angle:>5s} | {ray_hits:>7s} {hidden_n:3d}"
                 )
         print(
