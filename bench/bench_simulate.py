@@ -1,7 +1,8 @@
 """Benchmark of the simulator: seconds per scan for ray casting, the LiDAR model, the camera render
 and its PNG, the ground truth, and the whole sequence (wall and CPU time, output size per folder);
 kiss-icp drift on the default sample. Baselines measured in the same run: ray casting one column
-(128 rays) per call, and PNG encoding with OpenCV's default filters.
+(128 rays) per call, and PNG encoding with OpenCV (level 1, default filters) against the project's
+encoder (occ_ingest.imagecodec: fpng).
 
     PYTHONPATH=$PWD python bench/bench_simulate.py [--scans 100] [--repeat 3] [--no-kiss]
 
@@ -47,8 +48,9 @@ def main() -> None:
     from calib.stu import load_stu_camera
     from occ_ingest.formats.poses import read_poses
     from occ_ingest.formats.scan import read_scan
+    from occ_ingest.imagecodec import encode_png
     from occ_ingest.simulation import SimulationConfig, drift, simulate_sequence
-    from occ_ingest.simulation.camera import CameraRenderer, encode_png
+    from occ_ingest.simulation.camera import CameraRenderer
     from occ_ingest.simulation.groundtruth import SurfaceOccupancy, write_occupancy
     from occ_ingest.simulation.lidar import LidarSimulator, rotate
     from occ_ingest.simulation.scene import build_scene
@@ -87,14 +89,14 @@ def main() -> None:
     renderer = CameraRenderer(sim.raycaster, scene.mesh, stu.camera, SimulationConfig().image_scale)
     T_cam = poses[5] @ np.linalg.inv(stu.T_cam_lidar)
     small, _ = renderer.render_small(T_cam)
-    big = renderer.upscale(small)
+    big = renderer.upscale(small)[:, :, ::-1].copy()  # BGR, as the encoder takes it
     ours = _median_ms(lambda: encode_png(big))
     default = _median_ms(lambda: cv2.imencode(".png", big, [cv2.IMWRITE_PNG_COMPRESSION, 1]))
     print(
         f"camera render ({small.shape[1]}x{small.shape[0]} rays, shading): "
         f"median {_median_ms(lambda: renderer.render_small(T_cam)):.1f} ms; upscale to 1920x1208 "
         f"{_median_ms(lambda: renderer.upscale(small)):.1f} ms; PNG {ours:.1f} ms "
-        f"({len(encode_png(big)) / 1e3:.0f} kB; default filters {default:.1f} ms, "
+        f"({len(encode_png(big)) / 1e3:.0f} kB; OpenCV level 1 {default:.1f} ms, "
         f"ratio {default / ours:.1f}x)"
     )
     occupancy = SurfaceOccupancy(scene.mesh, poses)

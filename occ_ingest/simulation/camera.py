@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from occ_ingest import atomic
-from occ_ingest.errors import DependencyError, FormatError
+from occ_ingest import atomic, imagecodec
+from occ_ingest.errors import FormatError
 from occ_ingest.simulation.lidar import rotate
 from occ_ingest.simulation.mesh import CLASS_COLORS, SceneMesh
 from occ_ingest.simulation.raycast import Raycaster
@@ -51,19 +51,6 @@ def pixel_rays(camera: Any, u: NDArray[np.floating], v: NDArray[np.floating]) ->
     xy = norm.reshape(-1, 2)
     rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
-
-
-def encode_png(rgb: NDArray[np.uint8]) -> bytes:
-    """8-bit RGB (H, W, 3) as PNG bytes: zlib level 1 with the "up" filter (fast on upscaled renders)."""
-    try:
-        import cv2
-    except ImportError as err:  # pragma: no cover - opencv is a dependency
-        raise DependencyError(f"opencv is needed to write images: {err}") from err
-    params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
-    ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[:, :, ::-1]), params)
-    if not ok:
-        raise FormatError("PNG encoding failed")
-    return bytes(data.tobytes())
 
 
 class CameraRenderer:
@@ -132,9 +119,9 @@ class CameraRenderer:
 
 
 def write_png(path: Path, rgb: NDArray[np.uint8]) -> None:
-    """Write an 8-bit RGB (H, W, 3) image as PNG atomically (:func:`encode_png`)."""
+    """Write an 8-bit RGB (H, W, 3) image as PNG atomically (the project's one PNG encoder)."""
     try:
-        data = encode_png(rgb)
+        data = imagecodec.encode_png(np.ascontiguousarray(rgb[:, :, ::-1]))  # it takes BGR
     except FormatError as err:
         raise FormatError(f"{path}: {err}") from err
     atomic.write_bytes(Path(path), data)

@@ -47,7 +47,7 @@ from occ_ingest.simulation.scene import Scene, build_scene
 from occ_ingest.simulation.street import make_street
 from occ_ingest.simulation.trajectory import speed_profile, vehicle_poses
 
-SIMULATOR_VERSION = 3
+SIMULATOR_VERSION = 4  # 4: camera images through occ_ingest.imagecodec (fpng)
 """Bumped whenever the simulated content changes (invalidates cached samples)."""
 CAMERA = "port_a_camera_0"
 IMAGE_DIR = "port_a_cam_0"
