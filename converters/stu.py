@@ -558,7 +558,11 @@ def convert_sequence(
     n_scans = len(sequence.scans)
     frames = output_frames(n_scans, config.stride, config.frames)
     if not frames:
-        raise ConfigError(f"--frames {config.frames} selects no output frame of {n_scans} scans")
+        first, last = config.frames or (0, n_scans)
+        shown = f"{first}:{last if last < 2**31 - 1 else ''}"
+        raise ConfigError(
+            f"--frames {shown} selects no output frame of {n_scans} scans (stride {config.stride})"
+        )
     inputs = {
         "root": sequence.root,
         "sequence": sequence.path,

@@ -30,6 +30,7 @@ from occ_ingest.formats.poses import read_poses
 from occ_ingest.formats.scan import read_labels, read_scan
 from occ_ingest.formats.times import read_times
 from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
+from occ_ingest.frame_range import parse_frame_range
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import BUILTIN_MAPS, IGNORE_LABEL, LabelMap, load_label_map
 from occ_ingest.manifest import read_manifest
@@ -120,25 +121,6 @@ class ViewSource:
             f"times: {'yes' if self.times is not None else 'no'}\n" + "".join(e + "\n" for e in extras) + "\n"
             "| class id | name |\n|---|---|\n" + rows
         )
-
-
-def parse_frame_range(text: str | None) -> tuple[int | None, int | None]:
-    """``START:END`` frame numbers (END exclusive; either side may be empty; ``N`` alone is N:N+1)."""
-    if text is None or text.strip() in ("", ":"):
-        return None, None
-    start_s, sep, end_s = text.partition(":")
-    try:
-        start = int(start_s) if start_s.strip() else None
-        end = int(end_s) if sep and end_s.strip() else None
-        if not sep and start is not None:
-            end = start + 1
-    except ValueError as err:
-        raise ConfigError(f"--frames {text!r}: expected START:END frame numbers, e.g. 0:50 or 10:") from err
-    if (start is not None and start < 0) or (end is not None and end < 0):
-        raise ConfigError(f"--frames {text!r}: frame numbers must not be negative")
-    if start is not None and end is not None and end <= start:
-        raise ConfigError(f"--frames {text!r}: END must be greater than START")
-    return start, end
 
 
 def _stems(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:

@@ -15,16 +15,13 @@ PANEL_AGG = "Aggregation (defaults: the reference release config)"
 
 
 def parse_frames(text: str | None) -> tuple[int, int] | None:
-    """``START:END`` (END exclusive; either may be empty) -> (start, end)."""
-    if text is None:
+    """``START:END`` (END exclusive; either may be empty; ``N`` alone is frame N) -> (start, end)."""
+    from occ_ingest.frame_range import parse_frame_range
+
+    start, end = parse_frame_range(text)
+    if start is None and end is None:
         return None
-    start, sep, end = text.partition(":")
-    try:
-        if not sep:
-            raise ValueError
-        return (int(start) if start else 0, int(end) if end else 2**31 - 1)
-    except ValueError as err:
-        raise ConfigError(f"--frames must be START:END (e.g. 0:100), got {text!r}") from err
+    return (start or 0, end if end is not None else 2**31 - 1)
 
 
 def parse_ego_box(text: str) -> tuple[float, float, float] | None:
@@ -82,7 +79,10 @@ def stu(
     ] = "-2,3,2",
     frames: Annotated[
         str | None,
-        typer.Option(help="Only output frames in START:END (scan indices).", rich_help_panel=PANEL_IO),
+        typer.Option(
+            help="Only output frames in START:END (scan indices, END exclusive; 10:, :50 or 7 alone).",
+            rich_help_panel=PANEL_IO,
+        ),
     ] = None,
     camera_config: Annotated[
         Path | None,

@@ -161,11 +161,11 @@ def test_unknown_label_map(run_cli: RunCli, root: Path) -> None:
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
-        (["--frames", "abc"], "--frames must be START:END (e.g. 0:100), got 'abc'"),
-        (["--frames", "7"], "--frames must be START:END (e.g. 0:100), got '7'"),
-        (["--frames", "5:2"], "--frames must be START:END with 0 <= START < END, got (5, 2)"),
-        (["--frames", "-1:2"], "--frames must be START:END with 0 <= START < END, got (-1, 2)"),
-        (["--frames", "100:200"], "--frames (100, 200) selects no output frame of 3 scans"),
+        (["--frames", "abc"], "--frames 'abc': expected START:END frame numbers, e.g. 0:50 or 10:"),
+        (["--frames", "7:"], "--frames 7: selects no output frame of 3 scans (stride 5)"),
+        (["--frames", "5:2"], "--frames '5:2': END must be greater than START"),
+        (["--frames", "-1:2"], "--frames '-1:2': frame numbers must not be negative"),
+        (["--frames", "100:200"], "--frames 100:200 selects no output frame of 3 scans (stride 5)"),
         (["--ego-box", "1,2"], "--ego-box must be X_MIN,X_MAX,Y_ABS or none, got '1,2'"),
         (["--ego-box", "a,b,c"], "--ego-box must be X_MIN,X_MAX,Y_ABS or none, got 'a,b,c'"),
         (["--ego-box", "3,-2,2"], "ego box must be (x_min < x_max, |y| > 0), got (3.0, -2.0, 2.0)"),
