@@ -7,7 +7,6 @@ writes PNGs, so memory stays at a few frames whatever the bag's length.
 
 from __future__ import annotations
 
-import contextlib
 import re
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -18,12 +17,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from converters.kitti_stereo import KittiStereoWriter, check_output, sequence_dir
+from converters.kitti_stereo import check_output, sequence_dir
 from converters.ros_image import decode_any, depth_to_metres
 from converters.rosbag_source import TF_TYPES, BagSource, StereoTopics
-from converters.stereo_geometry import FramePipeline, StereoGeometry, build_geometry
+from converters.stereo_geometry import StereoGeometry, build_geometry
 from converters.stereo_pairing import PairingStats, StereoPairer
-from converters.stereo_rerun import StereoRerunLog, check_rrd_target, describe
+from converters.stereo_rerun import check_rrd_target, stereo_output
 from converters.tf_poses import FIXED_FRAMES, TfBuffer, fixed_frame, interpolate_poses, kitti_camera_poses
 from occ_ingest.errors import CalibrationError, ConfigError, InputError
 
@@ -372,23 +371,20 @@ def convert_bag(
 
             return load
 
-        with (
-            KittiStereoWriter(out, config.seq, lidar_name=lidar_name) as writer,
-            StereoRerunLog(
-                rerun, calib, force=force, description=describe("bag2kitti", bag.label, writer.final_seq)
-            )
-            if rerun is not None
-            else contextlib.nullcontext() as rrd,
-        ):
-            pipeline = FramePipeline(
-                geometry,
-                writer,
-                T_cam0_lidar=calib.T_cam_lidar,
-                depth=config.depth_mode,
-                max_depth_m=config.max_depth_m,
-                workers=config.workers,
-                on_frame=rrd,
-            )
+        with stereo_output(
+            out,
+            config.seq,
+            geometry=geometry,
+            calib=calib,
+            depth=config.depth_mode,
+            max_depth_m=config.max_depth_m,
+            workers=config.workers,
+            lidar_name=lidar_name,
+            rerun=rerun,
+            force=force,
+            command="bag2kitti",
+            source=bag.label,
+        ) as (writer, pipeline, rrd):
             pair_index = 0
 
             def handle(pairs: list[tuple[int, int, Any, Any]]) -> None:

@@ -23,9 +23,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from converters.kitti_stereo import KittiStereoWriter, check_output, sequence_dir
-from converters.stereo_geometry import FramePipeline, StereoGeometry, build_geometry
-from converters.stereo_rerun import StereoRerunLog, check_rrd_target, describe
+from converters.kitti_stereo import check_output, sequence_dir
+from converters.stereo_geometry import StereoGeometry, build_geometry
+from converters.stereo_rerun import check_rrd_target, stereo_output
 from occ_ingest.errors import CalibrationError, ConfigError, InputError, OutputExistsError
 
 # --resolution names (ZED SDK) -> section names of the .conf
@@ -256,23 +256,20 @@ def convert_zed(
         started = time.monotonic()
         next_keep = 0
         period = None if (config.fps is None or capture.live) else round(1e9 / config.fps)
-        with (
-            KittiStereoWriter(out, config.seq, lidar_name=lidar_name) as writer,
-            StereoRerunLog(
-                rerun, calib, force=force, description=describe("zed2kitti", source, writer.final_seq)
-            )
-            if rerun is not None
-            else contextlib.nullcontext() as rrd,
-        ):
-            pipeline = FramePipeline(
-                geometry,
-                writer,
-                T_cam0_lidar=calib.T_cam_lidar,
-                depth=config.depth,
-                max_depth_m=config.max_depth_m,
-                workers=config.workers,
-                on_frame=rrd,
-            )
+        with stereo_output(
+            out,
+            config.seq,
+            geometry=geometry,
+            calib=calib,
+            depth=config.depth,
+            max_depth_m=config.max_depth_m,
+            workers=config.workers,
+            lidar_name=lidar_name,
+            rerun=rerun,
+            force=force,
+            command="zed2kitti",
+            source=source,
+        ) as (writer, pipeline, _rrd):
             with pipeline:
                 item: tuple[int, NDArray[np.uint8], NDArray[np.uint8]] | None = first
                 while item is not None:
