@@ -631,6 +631,7 @@ def convert_sequence(
         computing[frame] = pool.submit(compute, frame) if pool is not None else _done(compute(frame))
 
     def needs_compute(frame: int) -> bool:
+        cache.evict_before(min([frame, *computing]))  # frames started earlier keep their windows
         if resume and all(p.exists() for p in _frame_paths(out_seq, labels_dir, frame).values()):
             return False
         window = window_of(frame)
@@ -658,9 +659,6 @@ def convert_sequence(
                 continue
             grids, frame_timer = computing.pop(frame).result()
             timer.add(frame_timer)
-            if (frame_next := next(todo, None)) is not None:
-                cache.evict_before(frame)
-                start(frame_next)
             with timer("write"):
                 _write_frame(paths, grids, label_map, config.grid)
             written += 1
@@ -682,6 +680,8 @@ def convert_sequence(
                 recorder.log_voxel_frame(
                     frame, labels, invalid, occluded, poses[frame], image=image, calib=calib, time_s=time_s
                 )
+            if (frame_next := next(todo, None)) is not None:
+                start(frame_next)
             report("voxelize", done + 1, len(frames))
     finally:
         if pool is not None:
