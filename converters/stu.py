@@ -437,7 +437,8 @@ def voxelize_frame(
 def _frame_jobs(n_frames: int) -> int:
     """Frames computed at once: one per core (at most 8; each holds its own grids, ~50-150 MB). A
     frame's visibility walks are sequential (the reference's order), so frames are the parallel unit."""
-    return max(1, min(8, os.cpu_count() or 1, n_frames))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(8, cores, n_frames))
 
 
 def _done(value: Any) -> Future[Any]:
