@@ -57,6 +57,8 @@ _PAD = 4  # one brick of padding on every side of the grid: a walk entering it h
 # Bits of the walk's cell array: occupied; "stop, seeing the origin" (padding, the origin's voxel);
 # and per axis the index-0 slab, which stops only a walk that enters it along that axis.
 _OCCUPIED, _STOP, _SLAB0_X, _SLAB0_Y, _SLAB0_Z = 1, 2, 4, 8, 16
+# Bits of a brick offset holding the inner x, y and z coordinates (unsigned, as the walk's offsets).
+_INNER_X, _INNER_Y, _INNER_Z = np.uint64(0x30), np.uint64(0x0C), np.uint64(0x03)
 
 
 @nb.njit(cache=True, inline="always")
@@ -127,37 +129,53 @@ def _walk(
     # A step moves the offset by the inner stride (16, 4, 1), or to the neighbouring brick when the
     # inner coordinate is at the brick's edge (brick strides nby*nbz*64, nbz*64, 64). Stepping
     # towards negative indices, entering the index-0 slab stops the walk (the reference's quirk).
+    # Offsets are unsigned (steps add their two's complement), so array accesses skip numba's
+    # negative-index wraparound.
     bx, by, bz = nby * nbz * 64, nbz * 64, 64
-    ix, wx, mx, stop_x = (16, bx - 48, 3, _STOP) if dx >= 0 else (-16, 48 - bx, 0, _STOP | _SLAB0_X)
-    iy, wy, my, stop_y = (4, by - 12, 3, _STOP) if dy >= 0 else (-4, 12 - by, 0, _STOP | _SLAB0_Y)
-    iz, wz, mz, stop_z = (1, bz - 3, 3, _STOP) if dz >= 0 else (-1, 3 - bz, 0, _STOP | _SLAB0_Z)
+    ix, wx, mx = (16, bx - 48, 3) if dx >= 0 else (-16, 48 - bx, 0)
+    iy, wy, my = (4, by - 12, 3) if dy >= 0 else (-4, 12 - by, 0)
+    iz, wz, mz = (1, bz - 3, 3) if dz >= 0 else (-1, 3 - bz, 0)
+    # A walk meets a slab-0 cell of an axis it steps down only by entering it along that axis
+    # (entering it is the only way there, unless the walk starts in it: then any step down that
+    # axis leaves the grid anyway), so one stop mask serves every step.
+    stop = _STOP
+    if dx < 0 and x > 0:
+        stop |= _SLAB0_X
+    if dy < 0 and y > 0:
+        stop |= _SLAB0_Y
+    if dz < 0 and z > 0:
+        stop |= _SLAB0_Z
+    uix, uwx, umx = np.uint64(ix), np.uint64(wx), np.uint64(mx << 4)
+    uiy, uwy, umy = np.uint64(iy), np.uint64(wy), np.uint64(my << 2)
+    uiz, uwz, umz = np.uint64(iz), np.uint64(wz), np.uint64(mz)
+    at = np.uint64(here)
     while True:
-        stamp[here] = walk
+        stamp[at] = walk
         # Ties step z before y before x, as the reference's comparison table does.
         if tx < ty and tx < tz:
             tx += tdx
-            here += wx if ((here >> 4) & 3) == mx else ix
-            cell = cells[here]
+            at += uwx if (at & _INNER_X) == umx else uix
+            cell = cells[at]
             if cell:
-                if cell & stop_x:
+                if cell & stop:
                     return _FREE
                 if cell & _OCCUPIED:
                     return _HIDDEN
         elif ty < tz:
             ty += tdy
-            here += wy if ((here >> 2) & 3) == my else iy
-            cell = cells[here]
+            at += uwy if (at & _INNER_Y) == umy else uiy
+            cell = cells[at]
             if cell:
-                if cell & stop_y:
+                if cell & stop:
                     return _FREE
                 if cell & _OCCUPIED:
                     return _HIDDEN
         else:
             tz += tdz
-            here += wz if (here & 3) == mz else iz
-            cell = cells[here]
+            at += uwz if (at & _INNER_Z) == umz else uiz
+            cell = cells[at]
             if cell:
-                if cell & stop_z:
+                if cell & stop:
                     return _FREE
                 if cell & _OCCUPIED:
                     return _HIDDEN
@@ -204,12 +222,12 @@ def _pass(
     left = 0
     for i in range(coords.shape[0]):
         x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
-        here = _brick(x + _PAD, y + _PAD, z + _PAD, nby, nbz)
+        here = np.uint64(_brick(x + _PAD, y + _PAD, z + _PAD, nby, nbz))  # unsigned: no wraparound
         if not occlusion and not marks[here]:
             continue
         result = _UNKNOWN
         if inherit and stamp[here] >= first_walk:
-            result = results[stamp[here] - first_walk]
+            result = results[np.uint64(stamp[here] - first_walk)]
         if result == _UNKNOWN:
             result = _walk(cells, stamp, walk, nby, nbz, x, y, z, origin)
             results[walk - first_walk] = result
