@@ -111,6 +111,7 @@ def main() -> None:
         simulate(data, args.scans)
     half = prefix_sequence(data, args.scans // 2, work / "half")
     print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    run_child(half, work / "warm-up")  # compiles numba's cache, so no timed run pays for it
     runs = {"full": [], "half": []}
     for _ in range(args.repeat):  # interleaved, the machine is shared
         runs["full"].append(run_child(data, work / "out-full"))
