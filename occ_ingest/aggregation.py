@@ -66,7 +66,8 @@ def _accumulate(
     Counts saturate at 65535 (a voxel sees far fewer points in practice; saturation would only
     matter for a tie of two saturated labels).
     """
-    nx, ny, nz, _ = counts.shape
+    nx, ny, nz, n_labels = counts.shape
+    flat = counts.reshape(-1)
     inv = 1.0 / voxel_size
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
@@ -78,9 +79,10 @@ def _accumulate(
         fz = np.floor((qz - min_corner[2]) * inv)
         if fx < 0 or fy < 0 or fz < 0 or fx >= nx or fy >= ny or fz >= nz:
             continue
-        slot = to_vote[local_index[i]]
-        if counts[int(fx), int(fy), int(fz), slot] < 65535:
-            counts[int(fx), int(fy), int(fz), slot] += 1
+        # An unsigned flat index: no negative-index wraparound on the access.
+        at = np.uint64(((int(fx) * ny + int(fy)) * nz + int(fz)) * n_labels + to_vote[local_index[i]])
+        if flat[at] < 65535:
+            flat[at] += 1
 
 
 @nb.njit(cache=True, nogil=True)
