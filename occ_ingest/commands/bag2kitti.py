@@ -8,6 +8,8 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
+from occ_ingest.commands.stereo_options import AlphaOption, ForceOption, OutOption, RerunOption, SeqOption
+
 
 def bag2kitti(
     bags: Annotated[
@@ -17,10 +19,8 @@ def bag2kitti(
             show_default=False,
         ),
     ],
-    out: Annotated[
-        Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/sequences/<seq>/...).")
-    ],
-    seq: Annotated[str, typer.Option(help="Sequence name.")] = "00",
+    out: OutOption,
+    seq: SeqOption = "00",
     left: Annotated[
         str | None, typer.Option(help="Left image topic (default: found automatically, ZED or */left/*).")
     ] = None,
@@ -41,9 +41,7 @@ def bag2kitti(
         typer.Option(help="none, sgbm (OpenCV stereo matching) or a depth image topic (32FC1 m / 16UC1 mm)."),
     ] = "none",
     every: Annotated[int, typer.Option(help="Keep every N-th pair.")] = 1,
-    alpha: Annotated[
-        float, typer.Option(help="Rectification zoom: 0 valid pixels only, 1 all source pixels.")
-    ] = 0.0,
+    alpha: AlphaOption = 0.0,
     lidar_frame: Annotated[
         str | None, typer.Option(help="TF frame of a LiDAR for Tr (default: found by name in TF).")
     ] = None,
@@ -59,15 +57,8 @@ def bag2kitti(
         ),
     ] = None,
     workers: Annotated[int, typer.Option(help="Worker threads for decode/rectify/encode (0: inline).")] = 2,
-    rerun: Annotated[
-        Path | None,
-        typer.Option(
-            "--rerun",
-            help="Also log each written frame (left PNG, calib, depth, pose) to this Rerun .rrd; "
-            "open it with `rerun FILE.rrd`.",
-        ),
-    ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing different output.")] = False,
+    rerun: RerunOption = None,
+    force: ForceOption = False,
 ) -> int:
     """Convert a stereo ROS bag (zed-ros-wrapper, zed-ros2-wrapper, any left/right pair) to KITTI.
 

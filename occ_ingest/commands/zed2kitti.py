@@ -8,16 +8,16 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
+from occ_ingest.commands.stereo_options import AlphaOption, ForceOption, OutOption, RerunOption, SeqOption
+
 
 def zed2kitti(
     source: Annotated[
         str, typer.Argument(help="Side-by-side video file, or a camera index (0) / device (/dev/video0).")
     ],
     calib: Annotated[Path, typer.Option("--calib", help="ZED factory calibration SN<serial>.conf.")],
-    out: Annotated[
-        Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/sequences/<seq>/...).")
-    ],
-    seq: Annotated[str, typer.Option(help="Sequence name.")] = "00",
+    out: OutOption,
+    seq: SeqOption = "00",
     resolution: Annotated[
         str | None, typer.Option(help="2K, HD1080, HD720 or VGA (default: from the frame width).")
     ] = None,
@@ -33,20 +33,11 @@ def zed2kitti(
     depth: Annotated[
         str, typer.Option(help="none or sgbm (OpenCV stereo matching depth + pseudo-LiDAR).")
     ] = "none",
-    alpha: Annotated[
-        float, typer.Option(help="Rectification zoom: 0 valid pixels only, 1 all source pixels.")
-    ] = 0.0,
+    alpha: AlphaOption = 0.0,
     lidar_name: Annotated[str, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar.")] = "sgbm",
     workers: Annotated[int, typer.Option(help="Worker threads for rectify/encode (0: inline).")] = 2,
-    rerun: Annotated[
-        Path | None,
-        typer.Option(
-            "--rerun",
-            help="Also log each written frame (left PNG, calib, depth, pose) to this Rerun .rrd; "
-            "open it with `rerun FILE.rrd`.",
-        ),
-    ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
+    rerun: RerunOption = None,
+    force: ForceOption = False,
 ) -> int:
     """Convert a ZED side-by-side video or live camera to KITTI, rectified with the factory .conf.
 
