@@ -109,11 +109,12 @@ def _walk(
     x: int,
     y: int,
     z: int,
+    here: np.uint64,
     origin: NDArray[np.float32],
 ) -> int:
-    """Walk from voxel (x, y, z) to ``origin`` (voxel units), stamping ``walk`` on the voxels passed
-    before the end; return the result. ``cells`` and ``stamp`` are in (padded) brick layout."""
-    here = _brick(x + _PAD, y + _PAD, z + _PAD, nby, nbz)
+    """Walk from voxel (x, y, z), at brick offset ``here``, to ``origin`` (voxel units), stamping
+    ``walk`` on the voxels passed before the end; return the result. ``cells`` and ``stamp`` are in
+    (padded) brick layout."""
     if cells[here] & _OCCUPIED:
         return _HIDDEN
     dx = origin[0] - np.float32(x + 0.5)
@@ -148,7 +149,7 @@ def _walk(
     uix, uwx, umx = np.uint64(ix), np.uint64(wx), np.uint64(mx << 4)
     uiy, uwy, umy = np.uint64(iy), np.uint64(wy), np.uint64(my << 2)
     uiz, uwz, umz = np.uint64(iz), np.uint64(wz), np.uint64(mz)
-    at = np.uint64(here)
+    at = here
     while True:
         stamp[at] = walk
         # Ties step z before y before x, as the reference's comparison table does.
@@ -229,7 +230,7 @@ def _pass(
         if inherit and stamp[here] >= first_walk:
             result = results[np.uint64(stamp[here] - first_walk)]
         if result == _UNKNOWN:
-            result = _walk(cells, stamp, walk, nby, nbz, x, y, z, origin)
+            result = _walk(cells, stamp, walk, nby, nbz, x, y, z, here, origin)
             results[walk - first_walk] = result
             walk += 1
         if occlusion:
