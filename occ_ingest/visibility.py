@@ -67,9 +67,15 @@ def _brick(x: int, y: int, z: int, nby: int, nbz: int) -> int:
     return ((((x >> 2) * nby + (y >> 2)) * nbz + (z >> 2)) << 6) | ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)
 
 
+@nb.njit(cache=True, inline="always")
+def _padded_bricks(n: int) -> int:
+    """Bricks along an axis of ``n`` voxels with :data:`_PAD` voxels on each side."""
+    return (n + 2 * _PAD + 3) // 4
+
+
 def _padded(dims: tuple[int, int, int]) -> tuple[int, int, int]:
     """Grid dims with :data:`_PAD` voxels on each side, rounded up to multiples of 4."""
-    return tuple(-(-(n + 2 * _PAD) // 4) * 4 for n in dims)  # type: ignore[return-value]
+    return tuple(4 * _padded_bricks(n) for n in dims)  # type: ignore[return-value]
 
 
 def _to_bricks(grid: NDArray[Any], fill: int = 0) -> NDArray[Any]:
@@ -184,8 +190,8 @@ def _walk(
 
 @nb.njit(cache=True, inline="always")
 def _padded_dims_yz(dims: tuple[int, int, int]) -> tuple[int, int]:
-    """Bricks along y and z of the padded grid (as :func:`_padded`)."""
-    return (dims[1] + 2 * _PAD + 3) // 4, (dims[2] + 2 * _PAD + 3) // 4
+    """Bricks along y and z of the padded grid."""
+    return _padded_bricks(dims[1]), _padded_bricks(dims[2])
 
 
 @nb.njit(cache=True, nogil=True)
