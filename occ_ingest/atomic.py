@@ -6,7 +6,6 @@ A crash or Ctrl-C therefore never leaves a half-written file under the final nam
 from __future__ import annotations
 
 import contextlib
-import io
 import os
 import tempfile
 from collections.abc import Iterator
@@ -56,6 +55,5 @@ def write_text(path: Path, text: str) -> None:
 
 def save_npy(path: Path, array: np.ndarray) -> None:
     """``np.save`` to ``path`` atomically (the exact name is kept: no ``.npy`` is appended)."""
-    buffer = io.BytesIO()
-    np.save(buffer, array, allow_pickle=False)
-    write_bytes(path, buffer.getvalue())
+    with atomic_open(path, "wb") as handle:
+        np.save(handle, array, allow_pickle=False)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 import yaml
 from numpy.typing import NDArray
@@ -126,9 +127,9 @@ def remap_completion(
     Returns:
         float32 (X, Y, Z) with class ids, 0 empty and 255 ignored or invalid.
     """
-    out = label_map.completion_lut()[np.asarray(voxel_labels, dtype=np.uint16)].astype(np.float32)
+    out = np.take(label_map.completion_lut().astype(np.float32), np.asarray(voxel_labels, dtype=np.uint16))
     if invalid is not None:
-        out[np.asarray(invalid, dtype=bool)] = IGNORE_LABEL
+        np.copyto(out, np.float32(IGNORE_LABEL), where=np.asarray(invalid, dtype=bool))
     return out
 
 
@@ -148,27 +149,42 @@ def downsample_labels(labels: NDArray[np.number], factor: int) -> NDArray[np.uin
     grid = np.asarray(labels)
     if factor < 1 or any(n % factor for n in grid.shape):
         raise ConfigError(f"downsampling factor {factor} does not divide grid shape {grid.shape}")
-    sx, sy, sz = (n // factor for n in grid.shape)
-    blocks = (
-        grid.astype(np.int64)
-        .reshape(sx, factor, sy, factor, sz, factor)
-        .transpose(0, 2, 4, 1, 3, 5)
-        .reshape(sx * sy * sz, factor**3)
-    )
-    n_empty = (blocks == EMPTY_LABEL).sum(axis=1)
-    n_ignored = (blocks == IGNORE_LABEL).sum(axis=1)
-    mostly_empty = (n_empty + n_ignored) > 0.95 * factor**3
-    out = np.where(n_empty > n_ignored, EMPTY_LABEL, IGNORE_LABEL).astype(np.uint8)
+    out = np.empty(tuple(n // factor for n in grid.shape), dtype=np.uint8)
+    _downsample_blocks(np.ascontiguousarray(grid), factor, out)
+    return out
 
-    # At most 95 % of such a block is 0 or 255, so it holds at least one class in 1..254.
-    rows = np.nonzero(~mostly_empty)[0]
-    if rows.size:
-        sub_blocks = blocks[rows]
-        semantic = (sub_blocks > EMPTY_LABEL) & (sub_blocks < IGNORE_LABEL)
-        classes, inverse = np.unique(sub_blocks[semantic], return_inverse=True)
-        block_of_value = np.nonzero(semantic)[0]
-        counts = np.bincount(
-            block_of_value * classes.size + inverse, minlength=rows.size * classes.size
-        ).reshape(rows.size, classes.size)
-        out[rows] = classes[counts.argmax(axis=1)].astype(np.uint8)
-    return out.reshape(sx, sy, sz)
+
+@nb.njit(cache=True, nogil=True)
+def _downsample_blocks(grid: NDArray[np.number], factor: int, out: NDArray[np.uint8]) -> None:
+    """The block rule of :func:`downsample_labels` (values truncated to integers, as the reference's
+    ``astype(int)``), one block at a time: a numpy version over all blocks at once took 75-85 ms
+    per 256x256x32 grid, this one a few."""
+    counts = np.zeros(256, dtype=np.int64)  # per class 1..254, cleared after each block
+    classes = np.empty(factor**3, dtype=np.int64)
+    mostly_empty = 0.95 * factor**3
+    for bx in range(out.shape[0]):
+        for by in range(out.shape[1]):
+            for bz in range(out.shape[2]):
+                n_empty = n_ignored = n_classes = 0
+                for x in range(bx * factor, (bx + 1) * factor):
+                    for y in range(by * factor, (by + 1) * factor):
+                        for z in range(bz * factor, (bz + 1) * factor):
+                            value = np.int64(grid[x, y, z])
+                            if value == EMPTY_LABEL:
+                                n_empty += 1
+                            elif value == IGNORE_LABEL:
+                                n_ignored += 1
+                            elif EMPTY_LABEL < value < IGNORE_LABEL:
+                                if counts[value] == 0:
+                                    classes[n_classes] = value
+                                    n_classes += 1
+                                counts[value] += 1
+                best, best_count = 0, 0
+                for i in range(n_classes):  # most frequent class, ties to the smallest id
+                    value = classes[i]
+                    if counts[value] > best_count or (counts[value] == best_count and value < best):
+                        best, best_count = value, counts[value]
+                    counts[value] = 0
+                if n_empty + n_ignored > mostly_empty or n_classes == 0:
+                    best = EMPTY_LABEL if n_empty > n_ignored else IGNORE_LABEL
+                out[bx, by, bz] = best

@@ -53,6 +53,18 @@ def _shell_order(nx: int, ny: int, nz: int) -> NDArray[np.int16]:
     return order
 
 
+@cache
+def _shell_visits(nx: int, ny: int, nz: int) -> NDArray[np.uint32]:
+    """:func:`_shell_order` as brick offsets of the padded grid (a visit then loads one number, not
+    three coordinates to combine)."""
+    x, y, z = (_shell_order(nx, ny, nz).astype(np.int64) + _PAD).T
+    nby, nbz = (_padded_bricks(n) for n in (ny, nz))
+    visits = ((((x >> 2) * nby + (y >> 2)) * nbz + (z >> 2)) << 6) | ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)
+    visits = visits.astype(np.uint32)
+    visits.setflags(write=False)
+    return visits
+
+
 _PAD = 4  # one brick of padding on every side of the grid: a walk entering it has left the grid
 # Bits of the walk's cell array: occupied; "stop, seeing the origin" (padding, the origin's voxel);
 # and per axis the index-0 slab, which stops only a walk that enters it along that axis.
@@ -65,6 +77,16 @@ _INNER_X, _INNER_Y, _INNER_Z = np.uint64(0x30), np.uint64(0x0C), np.uint64(0x03)
 def _brick(x: int, y: int, z: int, nby: int, nbz: int) -> int:
     """Offset of padded voxel (x, y, z) in the brick layout: 4 x 4 x 4 bricks of 64 bytes."""
     return ((((x >> 2) * nby + (y >> 2)) * nbz + (z >> 2)) << 6) | ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)
+
+
+@nb.njit(cache=True, inline="always")
+def _voxel(offset: int, nby: int, nbz: int) -> tuple[int, int, int]:
+    """Grid voxel (x, y, z) of a brick offset of the padded grid (inverse of :func:`_brick`)."""
+    at = np.int64(offset)
+    brick = at >> 6
+    bx, rest = divmod(brick, nby * nbz)
+    by, bz = divmod(rest, nbz)
+    return 4 * bx + ((at >> 4) & 3) - _PAD, 4 * by + ((at >> 2) & 3) - _PAD, 4 * bz + (at & 3) - _PAD
 
 
 @nb.njit(cache=True, inline="always")
@@ -201,13 +223,13 @@ def _pass(
     results: NDArray[np.int8],
     first_walk: int,
     dims: tuple[int, int, int],
-    coords: NDArray[np.int16],
+    visits: NDArray[np.uint32],
     origin: NDArray[np.float32],
     marks: NDArray[np.bool_],
     inherit: bool,
     occlusion: bool,
 ) -> int:
-    """One origin (voxel units): visit, in order, the voxels ``coords`` ((M, 3) indices).
+    """One origin (voxel units): visit, in order, the voxels at brick offsets ``visits`` (M,).
 
     Walks are numbered from ``first_walk`` (their results in ``results``, M long); a voxel stamped
     by one of them inherits its result (the reference's walk cache), anything older is unknown.
@@ -227,15 +249,15 @@ def _pass(
         cells[end] = saved | _STOP
     walk = first_walk
     left = 0
-    for i in range(coords.shape[0]):
-        x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
-        here = np.uint64(_brick(x + _PAD, y + _PAD, z + _PAD, nby, nbz))  # unsigned: no wraparound
+    for i in range(visits.shape[0]):
+        here = np.uint64(visits[i])  # unsigned: no wraparound
         if not occlusion and not marks[here]:
             continue
         result = _UNKNOWN
         if inherit and stamp[here] >= first_walk:
             result = results[np.uint64(stamp[here] - first_walk)]
         if result == _UNKNOWN:
+            x, y, z = _voxel(here, nby, nbz)
             result = _walk(cells, stamp, walk, nby, nbz, x, y, z, here, origin)
             results[walk - first_walk] = result
             walk += 1
@@ -250,16 +272,13 @@ def _pass(
 
 
 @nb.njit(cache=True, nogil=True)
-def _marked(
-    coords: NDArray[np.int16], marks: NDArray[np.bool_], dims: tuple[int, int, int]
-) -> NDArray[np.int16]:
-    """The rows of ``coords`` ((M, 3) indices) whose voxel is marked (brick layout), in order."""
-    nby, nbz = _padded_dims_yz(dims)
-    out = np.empty_like(coords)
+def _marked(visits: NDArray[np.uint32], marks: NDArray[np.bool_]) -> NDArray[np.uint32]:
+    """The brick offsets ``visits`` whose voxel is marked, in order."""
+    out = np.empty_like(visits)
     n = 0
-    for i in range(coords.shape[0]):
-        if marks[_brick(coords[i, 0] + _PAD, coords[i, 1] + _PAD, coords[i, 2] + _PAD, nby, nbz)]:
-            out[n] = coords[i]
+    for i in range(visits.shape[0]):
+        if marks[np.uint64(visits[i])]:
+            out[n] = visits[i]
             n += 1
     return out[:n]
 
@@ -296,7 +315,7 @@ def occluded_and_invalid(
     dims = grid.dims
     cells = _cells(occ, exit_at_zero)
     stamp = np.zeros(cells.size, dtype=np.int32)
-    order = _shell_order(*dims)
+    order = _shell_visits(*dims)
     results = np.empty(order.shape[0], dtype=np.int8)
     first_walk = 1
     seen = np.zeros(cells.size, dtype=bool)
@@ -306,7 +325,7 @@ def occluded_and_invalid(
     )
     occluded = ~_from_bricks(seen, dims)
     hidden = _to_bricks(occluded & ~occ)
-    remaining = _marked(order, hidden, dims)
+    remaining = _marked(order, hidden)
     n_hidden = n_listed = remaining.shape[0]
     # A repeated origin is traced again, as the reference does: its walks start only from the hidden
     # voxels, so the walk cache can differ from the first pass and reveal a few more voxels.
@@ -330,6 +349,6 @@ def occluded_and_invalid(
             False,
         )
         if n_hidden < 0.75 * n_listed:  # drop the voxels that left once enough have
-            remaining = _marked(remaining, hidden, dims)
+            remaining = _marked(remaining, hidden)
             n_listed = remaining.shape[0]
     return occluded, _from_bricks(hidden, dims)
