@@ -300,17 +300,23 @@ class _ScanCache:
             labels = semantic_ids(read_labels(self.sequence.labels[index], expected_count=len(raw)))
         else:
             labels = np.zeros(len(raw), dtype=np.uint16)
-        finite = np.all(np.isfinite(raw[:, :3]), axis=1)
-        if not finite.any():
+        xyz = raw[:, :3]
+        n_finite = int(np.count_nonzero(np.isfinite(xyz).all(axis=1)))
+        if n_finite == 0:
             raise InputError(f"{path}: no finite points")
-        keep = finite.copy()
-        keep[finite] = self.scan_filter.keep(raw[finite])
-        self._nonfinite[index] = int((~finite).sum())
-        values, inverse = np.unique(labels[keep], return_inverse=True)
+        self._nonfinite[index] = len(raw) - n_finite
+        keep = self.scan_filter.keep(xyz)  # non-finite rows fail the gates
+        kept_labels = labels[keep]
+        # The distinct raw ids and each point's index among them (np.unique without its sort).
+        values = np.flatnonzero(np.bincount(kept_labels))
+        index_of = np.zeros(
+            values[-1] + 1 if values.size else 0, dtype=np.int8 if values.size < 128 else np.int16
+        )
+        index_of[values] = np.arange(values.size)
         return _Scan(
-            points=np.ascontiguousarray(raw[keep, :3]),
+            points=xyz[keep],
             label_values=values.astype(np.int64),
-            label_index=inverse.astype(np.int8 if values.size < 128 else np.int16).reshape(-1),
+            label_index=index_of[kept_labels],
             n_raw=len(raw),
             labelled=bool(np.any(labels > 0)),
         )

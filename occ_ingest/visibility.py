@@ -67,8 +67,9 @@ def _shell_visits(nx: int, ny: int, nz: int) -> NDArray[np.uint32]:
 
 _PAD = 4  # one brick of padding on every side of the grid: a walk entering it has left the grid
 # Bits of the walk's cell array: occupied; "stop, seeing the origin" (padding, the origin's voxel);
-# and per axis the index-0 slab, which stops only a walk that enters it along that axis.
-_OCCUPIED, _STOP, _SLAB0_X, _SLAB0_Y, _SLAB0_Z = 1, 2, 4, 8, 16
+# per axis the index-0 slab, which stops only a walk that enters it along that axis; and, for the
+# invalid passes, "hidden from every origin so far" (walks ignore it; visits read it).
+_OCCUPIED, _STOP, _SLAB0_X, _SLAB0_Y, _SLAB0_Z, _HIDDEN = 1, 2, 4, 8, 16, 32
 # Bits of a brick offset holding the inner x, y and z coordinates (unsigned, as the walk's offsets).
 _INNER_X, _INNER_Y, _INNER_Z = np.uint64(0x30), np.uint64(0x0C), np.uint64(0x03)
 
@@ -174,6 +175,7 @@ def _walk(
         stop |= _SLAB0_Y
     if dz < 0 and z > 0:
         stop |= _SLAB0_Z
+    ends = stop | _OCCUPIED
     uix, uwx, umx = np.uint64(ix), np.uint64(wx), np.uint64(mx << 4)
     uiy, uwy, umy = np.uint64(iy), np.uint64(wy), np.uint64(my << 2)
     uiz, uwz, umz = np.uint64(iz), np.uint64(wz), np.uint64(mz)
@@ -185,7 +187,7 @@ def _walk(
             tx += tdx
             at += uwx if (at & _INNER_X) == umx else uix
             cell = cells[at]
-            if cell:
+            if cell & ends:
                 if cell & stop:
                     return _FREE
                 if cell & _OCCUPIED:
@@ -194,7 +196,7 @@ def _walk(
             ty += tdy
             at += uwy if (at & _INNER_Y) == umy else uiy
             cell = cells[at]
-            if cell:
+            if cell & ends:
                 if cell & stop:
                     return _FREE
                 if cell & _OCCUPIED:
@@ -203,7 +205,7 @@ def _walk(
             tz += tdz
             at += uwz if (at & _INNER_Z) == umz else uiz
             cell = cells[at]
-            if cell:
+            if cell & ends:
                 if cell & stop:
                     return _FREE
                 if cell & _OCCUPIED:
@@ -225,7 +227,7 @@ def _pass(
     dims: tuple[int, int, int],
     visits: NDArray[np.uint32],
     origin: NDArray[np.float32],
-    marks: NDArray[np.bool_],
+    seen: NDArray[np.bool_],
     inherit: bool,
     occlusion: bool,
 ) -> int:
@@ -233,25 +235,23 @@ def _pass(
 
     Walks are numbered from ``first_walk`` (their results in ``results``, M long); a voxel stamped
     by one of them inherits its result (the reference's walk cache), anything older is unknown.
-    Occlusion pass: ``marks`` (flat, brick layout) becomes "sees the origin" (the reference's order
-    visits some voxels twice; the later visit decides). Invalid pass: ``marks`` holds the voxels
-    hidden from every origin so far; those are walked, and one seeing this origin leaves (as the
-    reference's ``invalid_ = min(invalid_, occludedBy_)``). Returns how many left.
+    Occlusion pass: ``seen`` (flat, brick layout) becomes "sees the origin" (the reference's order
+    visits some voxels twice; the later visit decides). Invalid pass: the voxels whose cell has the
+    hidden bit (hidden from every origin so far) are walked, and one seeing this origin loses it
+    (as the reference's ``invalid_ = min(invalid_, occludedBy_)``). Returns how many lost it.
     """
     nx, ny, nz = dims
     nby, nbz = _padded_dims_yz(dims)
     ex, ey, ez = int(origin[0]), int(origin[1]), int(origin[2])  # truncated, as the reference
     end = -1
-    saved = np.uint8(0)
     if 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz:  # reaching the origin's voxel sees it
         end = _brick(ex + _PAD, ey + _PAD, ez + _PAD, nby, nbz)
-        saved = cells[end]
-        cells[end] = saved | _STOP
+        cells[end] |= _STOP  # inside the grid no cell has it otherwise
     walk = first_walk
     left = 0
     for i in range(visits.shape[0]):
         here = np.uint64(visits[i])  # unsigned: no wraparound
-        if not occlusion and not marks[here]:
+        if not occlusion and not cells[here] & _HIDDEN:
             continue
         result = _UNKNOWN
         if inherit and stamp[here] >= first_walk:
@@ -262,22 +262,22 @@ def _pass(
             results[walk - first_walk] = result
             walk += 1
         if occlusion:
-            marks[here] = result == _FREE
+            seen[here] = result == _FREE
         elif result == _FREE:
-            marks[here] = False
+            cells[here] &= np.uint8(0xFF ^ _HIDDEN)
             left += 1
     if end >= 0:
-        cells[end] = saved
+        cells[end] &= np.uint8(0xFF ^ _STOP)
     return left
 
 
 @nb.njit(cache=True, nogil=True)
-def _marked(visits: NDArray[np.uint32], marks: NDArray[np.bool_]) -> NDArray[np.uint32]:
-    """The brick offsets ``visits`` whose voxel is marked, in order."""
+def _hidden(visits: NDArray[np.uint32], cells: NDArray[np.uint8]) -> NDArray[np.uint32]:
+    """The brick offsets ``visits`` whose cell has the hidden bit, in order."""
     out = np.empty_like(visits)
     n = 0
     for i in range(visits.shape[0]):
-        if marks[np.uint64(visits[i])]:
+        if cells[np.uint64(visits[i])] & _HIDDEN:
             out[n] = visits[i]
             n += 1
     return out[:n]
@@ -324,8 +324,9 @@ def occluded_and_invalid(
         cells, stamp, results, first_walk, dims, order, origins_vox[0].astype(np.float32), seen, inherit, True
     )
     occluded = ~_from_bricks(seen, dims)
-    hidden = _to_bricks(occluded & ~occ)
-    remaining = _marked(order, hidden)
+    hidden = ~seen & ((cells & (_OCCUPIED | _STOP)) == 0)  # brick layout, padding excluded
+    cells |= hidden.view(np.uint8) * np.uint8(_HIDDEN)
+    remaining = _hidden(order, cells)
     n_hidden = n_listed = remaining.shape[0]
     # A repeated origin is traced again, as the reference does: its walks start only from the hidden
     # voxels, so the walk cache can differ from the first pass and reveal a few more voxels.
@@ -344,11 +345,11 @@ def occluded_and_invalid(
             dims,
             remaining,
             origin.astype(np.float32),
-            hidden,
+            seen,
             inherit,
             False,
         )
         if n_hidden < 0.75 * n_listed:  # drop the voxels that left once enough have
-            remaining = _marked(remaining, hidden)
+            remaining = _hidden(remaining, cells)
             n_listed = remaining.shape[0]
-    return occluded, _from_bricks(hidden, dims)
+    return occluded, _from_bricks((cells & _HIDDEN) != 0, dims)
