@@ -128,90 +128,6 @@ def _cells(occupied: NDArray[np.bool_], exit_at_zero: bool) -> NDArray[np.uint8]
     return _to_bricks(cells, fill=_STOP)
 
 
-@nb.njit(cache=True)
-def _walk(
-    cells: NDArray[np.uint8],
-    stamp: NDArray[np.int32],
-    walk: int,
-    nby: int,
-    nbz: int,
-    x: int,
-    y: int,
-    z: int,
-    here: np.uint64,
-    origin: NDArray[np.float32],
-) -> int:
-    """Walk from voxel (x, y, z), at brick offset ``here``, to ``origin`` (voxel units), stamping
-    ``walk`` on the voxels passed before the end; return the result. ``cells`` and ``stamp`` are in
-    (padded) brick layout."""
-    if cells[here] & _OCCUPIED:
-        return _HIDDEN
-    dx = origin[0] - np.float32(x + 0.5)
-    dy = origin[1] - np.float32(y + 0.5)
-    dz = origin[2] - np.float32(z + 0.5)
-    inf = np.float32(np.inf)
-    one = np.float32(1.0)
-    half = np.float32(0.5)
-    tdx = one / abs(dx) if dx != 0 else inf
-    tdy = one / abs(dy) if dy != 0 else inf
-    tdz = one / abs(dz) if dz != 0 else inf
-    tx, ty, tz = half * tdx, half * tdy, half * tdz
-    # A step moves the offset by the inner stride (16, 4, 1), or to the neighbouring brick when the
-    # inner coordinate is at the brick's edge (brick strides nby*nbz*64, nbz*64, 64). Stepping
-    # towards negative indices, entering the index-0 slab stops the walk (the reference's quirk).
-    # Offsets are unsigned (steps add their two's complement), so array accesses skip numba's
-    # negative-index wraparound.
-    bx, by, bz = nby * nbz * 64, nbz * 64, 64
-    ix, wx, mx = (16, bx - 48, 3) if dx >= 0 else (-16, 48 - bx, 0)
-    iy, wy, my = (4, by - 12, 3) if dy >= 0 else (-4, 12 - by, 0)
-    iz, wz, mz = (1, bz - 3, 3) if dz >= 0 else (-1, 3 - bz, 0)
-    # A walk meets a slab-0 cell of an axis it steps down only by entering it along that axis
-    # (entering it is the only way there, unless the walk starts in it: then any step down that
-    # axis leaves the grid anyway), so one stop mask serves every step.
-    stop = _STOP
-    if dx < 0 and x > 0:
-        stop |= _SLAB0_X
-    if dy < 0 and y > 0:
-        stop |= _SLAB0_Y
-    if dz < 0 and z > 0:
-        stop |= _SLAB0_Z
-    ends = stop | _OCCUPIED
-    uix, uwx, umx = np.uint64(ix), np.uint64(wx), np.uint64(mx << 4)
-    uiy, uwy, umy = np.uint64(iy), np.uint64(wy), np.uint64(my << 2)
-    uiz, uwz, umz = np.uint64(iz), np.uint64(wz), np.uint64(mz)
-    at = here
-    while True:
-        stamp[at] = walk
-        # Ties step z before y before x, as the reference's comparison table does.
-        if tx < ty and tx < tz:
-            tx += tdx
-            at += uwx if (at & _INNER_X) == umx else uix
-            cell = cells[at]
-            if cell & ends:
-                if cell & stop:
-                    return _FREE
-                if cell & _OCCUPIED:
-                    return _HIDDEN
-        elif ty < tz:
-            ty += tdy
-            at += uwy if (at & _INNER_Y) == umy else uiy
-            cell = cells[at]
-            if cell & ends:
-                if cell & stop:
-                    return _FREE
-                if cell & _OCCUPIED:
-                    return _HIDDEN
-        else:
-            tz += tdz
-            at += uwz if (at & _INNER_Z) == umz else uiz
-            cell = cells[at]
-            if cell & ends:
-                if cell & stop:
-                    return _FREE
-                if cell & _OCCUPIED:
-                    return _HIDDEN
-
-
 @nb.njit(cache=True, inline="always")
 def _padded_dims_yz(dims: tuple[int, int, int]) -> tuple[int, int]:
     """Bricks along y and z of the padded grid."""
@@ -233,12 +149,15 @@ def _pass(
 ) -> int:
     """One origin (voxel units): visit, in order, the voxels at brick offsets ``visits`` (M,).
 
-    Walks are numbered from ``first_walk`` (their results in ``results``, M long); a voxel stamped
-    by one of them inherits its result (the reference's walk cache), anything older is unknown.
-    Occlusion pass: ``seen`` (flat, brick layout) becomes "sees the origin" (the reference's order
-    visits some voxels twice; the later visit decides). Invalid pass: the voxels whose cell has the
-    hidden bit (hidden from every origin so far) are walked, and one seeing this origin loses it
-    (as the reference's ``invalid_ = min(invalid_, occludedBy_)``). Returns how many lost it.
+    A visited voxel without a result walks from its centre towards the origin, stamping the walk's
+    number on the voxels it passes before the end. Walks are numbered from ``first_walk`` (their
+    results in ``results``, M long); a voxel stamped by one of them inherits its result (the
+    reference's walk cache), anything older is unknown. ``cells`` and ``stamp`` are in (padded)
+    brick layout. Occlusion pass: ``seen`` (flat, brick layout) becomes "sees the origin" (the
+    reference's order visits some voxels twice; the later visit decides). Invalid pass: the voxels
+    whose cell has the hidden bit (hidden from every origin so far) are walked, and one seeing this
+    origin loses it (as the reference's ``invalid_ = min(invalid_, occludedBy_)``). Returns how
+    many lost it.
     """
     nx, ny, nz = dims
     nby, nbz = _padded_dims_yz(dims)
@@ -247,18 +166,77 @@ def _pass(
     if 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz:  # reaching the origin's voxel sees it
         end = _brick(ex + _PAD, ey + _PAD, ez + _PAD, nby, nbz)
         cells[end] |= _STOP  # inside the grid no cell has it otherwise
+    # A step moves the offset by the inner stride (16, 4, 1), or to the neighbouring brick when the
+    # inner coordinate is at the brick's edge (brick strides nby*nbz*64, nbz*64, 64). Offsets are
+    # unsigned (steps add their two's complement), so array accesses skip numba's negative-index
+    # wraparound.
+    bx, by, bz = nby * nbz * 64, nbz * 64, 64
+    inf, one, half = np.float32(np.inf), np.float32(1.0), np.float32(0.5)
     walk = first_walk
     left = 0
     for i in range(visits.shape[0]):
-        here = np.uint64(visits[i])  # unsigned: no wraparound
+        here = np.uint64(visits[i])
         if not occlusion and not cells[here] & _HIDDEN:
             continue
         result = _UNKNOWN
         if inherit and stamp[here] >= first_walk:
             result = results[np.uint64(stamp[here] - first_walk)]
         if result == _UNKNOWN:
-            x, y, z = _voxel(here, nby, nbz)
-            result = _walk(cells, stamp, walk, nby, nbz, x, y, z, here, origin)
+            # The walk, written out here: as a function of its own it ran ~5 % slower.
+            result = _HIDDEN
+            if not cells[here] & _OCCUPIED:
+                x, y, z = _voxel(here, nby, nbz)
+                dx = origin[0] - np.float32(x + 0.5)
+                dy = origin[1] - np.float32(y + 0.5)
+                dz = origin[2] - np.float32(z + 0.5)
+                tdx = one / abs(dx) if dx != 0 else inf
+                tdy = one / abs(dy) if dy != 0 else inf
+                tdz = one / abs(dz) if dz != 0 else inf
+                tx, ty, tz = half * tdx, half * tdy, half * tdz
+                ix, wx, mx = (16, bx - 48, 3) if dx >= 0 else (-16, 48 - bx, 0)
+                iy, wy, my = (4, by - 12, 3) if dy >= 0 else (-4, 12 - by, 0)
+                iz, wz, mz = (1, bz - 3, 3) if dz >= 0 else (-1, 3 - bz, 0)
+                # Stepping towards negative indices, entering the index-0 slab stops the walk (the
+                # reference's quirk). A walk meets a slab-0 cell of an axis it steps down only by
+                # entering it along that axis (unless it starts in it: then any step down that axis
+                # leaves the grid anyway), so one stop mask serves every step.
+                stop = _STOP
+                if dx < 0 and x > 0:
+                    stop |= _SLAB0_X
+                if dy < 0 and y > 0:
+                    stop |= _SLAB0_Y
+                if dz < 0 and z > 0:
+                    stop |= _SLAB0_Z
+                ends = stop | _OCCUPIED
+                uix, uwx, umx = np.uint64(ix), np.uint64(wx), np.uint64(mx << 4)
+                uiy, uwy, umy = np.uint64(iy), np.uint64(wy), np.uint64(my << 2)
+                uiz, uwz, umz = np.uint64(iz), np.uint64(wz), np.uint64(mz)
+                at = here
+                while True:
+                    stamp[at] = walk
+                    # Ties step z before y before x, as the reference's comparison table does.
+                    # Each branch tests its own cell: one shared test after them ran ~10 % slower.
+                    if tx < ty and tx < tz:
+                        tx += tdx
+                        at += uwx if (at & _INNER_X) == umx else uix
+                        cell = cells[at]
+                        if cell & ends:
+                            result = _FREE if cell & stop else _HIDDEN
+                            break
+                    elif ty < tz:
+                        ty += tdy
+                        at += uwy if (at & _INNER_Y) == umy else uiy
+                        cell = cells[at]
+                        if cell & ends:
+                            result = _FREE if cell & stop else _HIDDEN
+                            break
+                    else:
+                        tz += tdz
+                        at += uwz if (at & _INNER_Z) == umz else uiz
+                        cell = cells[at]
+                        if cell & ends:
+                            result = _FREE if cell & stop else _HIDDEN
+                            break
             results[walk - first_walk] = result
             walk += 1
         if occlusion:
