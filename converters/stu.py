@@ -301,7 +301,9 @@ class _ScanCache:
         else:
             labels = np.zeros(len(raw), dtype=np.uint16)
         xyz = raw[:, :3]
-        n_finite = int(np.count_nonzero(np.isfinite(xyz).all(axis=1)))
+        # Column by column: np.isfinite(xyz).all(axis=1) on the strided view is ~10x slower.
+        finite = np.isfinite(raw[:, 0]) & np.isfinite(raw[:, 1]) & np.isfinite(raw[:, 2])
+        n_finite = int(np.count_nonzero(finite))
         if n_finite == 0:
             raise InputError(f"{path}: no finite points")
         self._nonfinite[index] = len(raw) - n_finite
@@ -314,7 +316,7 @@ class _ScanCache:
         )
         index_of[values] = np.arange(values.size)
         return _Scan(
-            points=xyz[keep],
+            points=np.compress(keep, xyz, axis=0),  # contiguous (M, 3), faster than xyz[keep]
             label_values=values.astype(np.int64),
             label_index=index_of[kept_labels],
             n_raw=len(raw),

@@ -55,7 +55,8 @@ def write_voxel_bits(
     array = np.asarray(occupied)
     if array.shape != grid.dims:
         raise FormatError(f"{path}: voxel array shape {array.shape}, expected {grid.dims}")
-    atomic.write_bytes(Path(path), np.packbits(array.reshape(-1) != 0).tobytes())
+    bits = array.reshape(-1) if array.dtype == np.bool_ else array.reshape(-1) != 0
+    atomic.write_bytes(Path(path), np.packbits(bits).tobytes())
 
 
 def read_voxel_labels(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint16]:
@@ -71,6 +72,7 @@ def write_voxel_labels(
     array = np.asarray(labels)
     if array.shape != grid.dims:
         raise FormatError(f"{path}: voxel array shape {array.shape}, expected {grid.dims}")
-    if array.size and (array.min() < 0 or array.max() > 0xFFFF):
+    if array.dtype != np.uint16 and array.size and (array.min() < 0 or array.max() > 0xFFFF):
         raise FormatError(f"{path}: voxel labels must fit uint16")
-    atomic.write_bytes(Path(path), np.ascontiguousarray(array, dtype="<u2").tobytes())
+    with atomic.atomic_open(Path(path)) as handle:
+        handle.write(np.ascontiguousarray(array, dtype="<u2").data)
