@@ -134,6 +134,43 @@ def _padded_dims_yz(dims: tuple[int, int, int]) -> tuple[int, int]:
     return _padded_bricks(dims[1]), _padded_bricks(dims[2])
 
 
+_U64 = NDArray[np.uint64]
+
+
+@nb.njit(cache=True, nogil=True)
+def _axis_steps(
+    n: int, origin: np.float32, inner: int, brick: int, shift: int, slab_bit: int
+) -> tuple[NDArray[np.float32], _U64, _U64, _U64, NDArray[np.uint8]]:
+    """A walk's set-up along one axis, per start index 0..n-1 towards ``origin`` (voxel units):
+    the t increment (1 / |d|, float32 as the reference), the offset step inside a brick (inner
+    stride ``inner``) and across its edge (brick stride ``brick``), the inner coordinate (shifted
+    by ``shift``) at which the step crosses the edge, and the slab-0 stop bit.
+
+    A step moves the offset by the inner stride, or to the neighbouring brick when the inner
+    coordinate is at the brick's edge. Offsets are unsigned (steps add their two's complement), so
+    array accesses skip numba's negative-index wraparound. Stepping towards negative indices,
+    entering the index-0 slab stops the walk (the reference's quirk): a walk meets a slab-0 cell of
+    an axis it steps down only by entering it along that axis (unless it starts in it: then any
+    step down that axis leaves the grid anyway), so one stop mask serves every step.
+    """
+    one, inf = np.float32(1.0), np.float32(np.inf)
+    td = np.empty(n, dtype=np.float32)
+    step = np.empty(n, dtype=np.uint64)
+    wrap = np.empty(n, dtype=np.uint64)
+    edge = np.empty(n, dtype=np.uint64)
+    slab = np.zeros(n, dtype=np.uint8)
+    for i in range(n):
+        d = origin - np.float32(i + 0.5)
+        td[i] = one / abs(d) if d != 0 else inf
+        if d >= 0:
+            step[i], wrap[i], edge[i] = np.uint64(inner), np.uint64(brick - 3 * inner), np.uint64(3 << shift)
+        else:
+            step[i], wrap[i], edge[i] = np.uint64(-inner), np.uint64(3 * inner - brick), np.uint64(0)
+            if i > 0:
+                slab[i] = slab_bit
+    return td, step, wrap, edge, slab
+
+
 @nb.njit(cache=True, nogil=True)
 def _pass(
     cells: NDArray[np.uint8],
@@ -170,8 +207,11 @@ def _pass(
     # inner coordinate is at the brick's edge (brick strides nby*nbz*64, nbz*64, 64). Offsets are
     # unsigned (steps add their two's complement), so array accesses skip numba's negative-index
     # wraparound.
-    bx, by, bz = nby * nbz * 64, nbz * 64, 64
-    inf, one, half = np.float32(np.inf), np.float32(1.0), np.float32(0.5)
+    # Everything a walk needs from its start's x (y, z) index, per index (no divisions per walk).
+    tdx_of, ix_of, wx_of, mx_of, slab_x = _axis_steps(nx, origin[0], 16, nby * nbz * 64, 4, _SLAB0_X)
+    tdy_of, iy_of, wy_of, my_of, slab_y = _axis_steps(ny, origin[1], 4, nbz * 64, 2, _SLAB0_Y)
+    tdz_of, iz_of, wz_of, mz_of, slab_z = _axis_steps(nz, origin[2], 1, 64, 0, _SLAB0_Z)
+    half = np.float32(0.5)
     walk = first_walk
     left = 0
     for i in range(visits.shape[0]):
@@ -186,31 +226,13 @@ def _pass(
             result = _HIDDEN
             if not cells[here] & _OCCUPIED:
                 x, y, z = _voxel(here, nby, nbz)
-                dx = origin[0] - np.float32(x + 0.5)
-                dy = origin[1] - np.float32(y + 0.5)
-                dz = origin[2] - np.float32(z + 0.5)
-                tdx = one / abs(dx) if dx != 0 else inf
-                tdy = one / abs(dy) if dy != 0 else inf
-                tdz = one / abs(dz) if dz != 0 else inf
+                tdx, tdy, tdz = tdx_of[x], tdy_of[y], tdz_of[z]
                 tx, ty, tz = half * tdx, half * tdy, half * tdz
-                ix, wx, mx = (16, bx - 48, 3) if dx >= 0 else (-16, 48 - bx, 0)
-                iy, wy, my = (4, by - 12, 3) if dy >= 0 else (-4, 12 - by, 0)
-                iz, wz, mz = (1, bz - 3, 3) if dz >= 0 else (-1, 3 - bz, 0)
-                # Stepping towards negative indices, entering the index-0 slab stops the walk (the
-                # reference's quirk). A walk meets a slab-0 cell of an axis it steps down only by
-                # entering it along that axis (unless it starts in it: then any step down that axis
-                # leaves the grid anyway), so one stop mask serves every step.
-                stop = _STOP
-                if dx < 0 and x > 0:
-                    stop |= _SLAB0_X
-                if dy < 0 and y > 0:
-                    stop |= _SLAB0_Y
-                if dz < 0 and z > 0:
-                    stop |= _SLAB0_Z
+                uix, uwx, umx = ix_of[x], wx_of[x], mx_of[x]
+                uiy, uwy, umy = iy_of[y], wy_of[y], my_of[y]
+                uiz, uwz, umz = iz_of[z], wz_of[z], mz_of[z]
+                stop = _STOP | slab_x[x] | slab_y[y] | slab_z[z]
                 ends = stop | _OCCUPIED
-                uix, uwx, umx = np.uint64(ix), np.uint64(wx), np.uint64(mx << 4)
-                uiy, uwy, umy = np.uint64(iy), np.uint64(wy), np.uint64(my << 2)
-                uiz, uwz, umz = np.uint64(iz), np.uint64(wz), np.uint64(mz)
                 at = here
                 while True:
                     stamp[at] = walk
