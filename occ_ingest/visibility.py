@@ -59,8 +59,7 @@ def _shell_visits(nx: int, ny: int, nz: int) -> NDArray[np.uint32]:
     three coordinates to combine)."""
     x, y, z = (_shell_order(nx, ny, nz).astype(np.int64) + _PAD).T
     nby, nbz = (_padded_bricks(n) for n in (ny, nz))
-    visits = ((((x >> 2) * nby + (y >> 2)) * nbz + (z >> 2)) << 6) | ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)
-    visits = visits.astype(np.uint32)
+    visits = np.asarray(_brick(x, y, z, nby, nbz)).astype(np.uint32)
     visits.setflags(write=False)
     return visits
 
