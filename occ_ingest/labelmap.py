@@ -137,7 +137,8 @@ def downsample_labels(labels: NDArray[np.number], factor: int) -> NDArray[np.uin
     """MonoScene/SGN ``_downsample_label``: one class per factor^3 block.
 
     A block that is more than 95 % empty-or-ignored becomes 0 if it has more 0 than 255, else
-    255; otherwise it takes the most frequent class in 1..254, ties to the smallest id.
+    255; otherwise it takes the most frequent class in 1..254, ties to the smallest id. Values
+    outside 0..255 count for nothing (a block of only such values is ruled as a mostly empty one).
 
     Args:
         labels: (X, Y, Z) class ids (0 empty, 255 ignored), e.g. the 1_1 grid.

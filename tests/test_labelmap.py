@@ -67,3 +67,10 @@ def test_downsample_tie_rules() -> None:
     assert downsample_labels(block, 2).item() == 1  # tie between classes -> smaller id
     block = np.array([0, 0, 0, 0, 255, 255, 255, 255], dtype=np.float32).reshape(2, 2, 2)
     assert downsample_labels(block, 2).item() == 255  # tie between empty and ignored -> 255
+
+
+def test_downsample_ignores_values_outside_0_255() -> None:
+    block = np.array([300, 300, 300, 300, 300, 300, 300, 7], dtype=np.uint16).reshape(2, 2, 2)
+    assert downsample_labels(block, 2).item() == 7  # 300 is no class; 7 is the only one
+    block = np.full((2, 2, 2), 300, dtype=np.uint16)
+    assert downsample_labels(block, 2).item() == 255  # nothing counted: 0 empty vs 0 ignored -> 255
