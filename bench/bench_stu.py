@@ -80,7 +80,7 @@ def visibility_ratio(root: Path) -> tuple[float, float]:
     vote = VoxelVote(config.grid, np.unique(np.concatenate([cache.get(s).label_values for s in window])))
     for s in window:
         scan = cache.get(s)
-        vote.add(scan.points, scan.label_values, scan.label_index, poses[s])
+        vote.add(scan.xyz_rows, scan.label_values, scan.label_index, poses[s])
     origins = poses[window, :3, 3]
     occupied, _ = vote.result()
     occluded_and_invalid(occupied, origins[:2], config.grid)  # compile

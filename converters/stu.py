@@ -256,7 +256,7 @@ def output_frames(n_scans: int, stride: int, frames: tuple[int, int] | None) -> 
 
 @dataclass
 class _Scan:
-    points: NDArray[np.float32]  # (M, 3) gated, LiDAR frame
+    xyz_rows: NDArray[np.float32]  # (3, M) gated points, LiDAR frame, rows x, y, z (the vote's layout)
     label_values: NDArray[np.int64]  # (L,) distinct raw semantic ids of the gated points, sorted
     label_index: NDArray[np.int8] | NDArray[np.int16]  # (M,) index of each point's raw id in label_values
     n_raw: int
@@ -316,7 +316,7 @@ class _ScanCache:
         )
         index_of[values] = np.arange(values.size)
         return _Scan(
-            points=np.compress(keep, xyz, axis=0),  # contiguous (M, 3), faster than xyz[keep]
+            xyz_rows=np.stack([np.compress(keep, raw[:, axis]) for axis in range(3)]),
             label_values=values.astype(np.int64),
             label_index=index_of[kept_labels],
             n_raw=len(raw),
@@ -424,7 +424,7 @@ def voxelize_frame(
     current = cache.get(frame)
     with timer("aggregate"):
         current_vote = VoxelVote(grid, current.label_values)
-        current_vote.add(current.points, current.label_values, current.label_index, np.eye(4))
+        current_vote.add(current.xyz_rows, current.label_values, current.label_index, np.eye(4))
         current_occupied, current_labels = current_vote.result()
         bin_grid = current_labels != 0 if config.bin_occupancy == "label" else current_occupied
         del current_vote
@@ -432,7 +432,7 @@ def voxelize_frame(
         for scan_index in window:
             scan = cache.get(scan_index)
             aggregated.add(
-                scan.points, scan.label_values, scan.label_index, T_frame_world @ poses[scan_index]
+                scan.xyz_rows, scan.label_values, scan.label_index, T_frame_world @ poses[scan_index]
             )
         occupied, labels = aggregated.result()
         future = window[1:] or [frame]

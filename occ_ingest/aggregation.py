@@ -54,35 +54,44 @@ class ScanFilter:
 @nb.njit(cache=True, nogil=True)
 def _accumulate(
     counts: NDArray[np.uint16],
-    points: NDArray[np.float32],
+    xyz_rows: NDArray[np.float32],
     local_index: NDArray[np.integer],
     to_vote: NDArray[np.int64],
     transform: NDArray[np.float64],
     min_corner: NDArray[np.float64],
     voxel_size: float,
 ) -> None:
-    """Add each point, moved by ``transform`` (4, 4), to counts[x, y, z, to_vote[local_index]].
+    """Add each point (a column of ``xyz_rows``, (3, N)), moved by ``transform`` (4, 4), to
+    counts[x, y, z, to_vote[local_index]].
 
     Counts saturate at 65535 (a voxel sees far fewer points in practice; saturation would only
     matter for a tie of two saturated labels).
     """
     nx, ny, nz, n_labels = counts.shape
-    flat = counts.reshape(-1)
     inv = 1.0 / voxel_size
-    for i in range(points.shape[0]):
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        qx = transform[0, 0] * px + transform[0, 1] * py + transform[0, 2] * pz + transform[0, 3]
-        qy = transform[1, 0] * px + transform[1, 1] * py + transform[1, 2] * pz + transform[1, 3]
-        qz = transform[2, 0] * px + transform[2, 1] * py + transform[2, 2] * pz + transform[2, 3]
-        fx = np.floor((qx - min_corner[0]) * inv)
-        fy = np.floor((qy - min_corner[1]) * inv)
-        fz = np.floor((qz - min_corner[2]) * inv)
-        if fx < 0 or fy < 0 or fz < 0 or fx >= nx or fy >= ny or fz >= nz:
-            continue
-        # An unsigned flat index: no negative-index wraparound on the access.
-        at = np.uint64(((int(fx) * ny + int(fy)) * nz + int(fz)) * n_labels + to_vote[local_index[i]])
-        if flat[at] < 65535:
-            flat[at] += 1
+    r00, r01, r02, r03 = transform[0, 0], transform[0, 1], transform[0, 2], transform[0, 3]
+    r10, r11, r12, r13 = transform[1, 0], transform[1, 1], transform[1, 2], transform[1, 3]
+    r20, r21, r22, r23 = transform[2, 0], transform[2, 1], transform[2, 2], transform[2, 3]
+    m0, m1, m2 = min_corner[0], min_corner[1], min_corner[2]
+    fnx, fny, fnz = np.float64(nx), np.float64(ny), np.float64(nz)
+    px, py, pz = xyz_rows[0], xyz_rows[1], xyz_rows[2]
+    # First every point's voxel (-1 outside), without branches over contiguous rows, so the loop
+    # runs on SIMD lanes (3x faster than point by point); the float64 operations are the same.
+    voxel = np.empty(px.shape[0], dtype=np.int64)
+    for i in range(px.shape[0]):
+        x, y, z = np.float64(px[i]), np.float64(py[i]), np.float64(pz[i])
+        fx = np.floor((r00 * x + r01 * y + r02 * z + r03 - m0) * inv)
+        fy = np.floor((r10 * x + r11 * y + r12 * z + r13 - m1) * inv)
+        fz = np.floor((r20 * x + r21 * y + r22 * z + r23 - m2) * inv)
+        inside = (fx >= 0) & (fy >= 0) & (fz >= 0) & (fx < fnx) & (fy < fny) & (fz < fnz)
+        voxel[i] = np.int64((fx * ny + fy) * nz + fz) if inside else -1  # exact: integers < 2^53
+    flat = counts.reshape(-1)
+    for i in range(px.shape[0]):
+        if voxel[i] >= 0:
+            # An unsigned flat index: no negative-index wraparound on the access.
+            at = np.uint64(voxel[i] * n_labels + to_vote[local_index[i]])
+            if flat[at] < 65535:
+                flat[at] += 1
 
 
 @nb.njit(cache=True, nogil=True)
@@ -124,7 +133,7 @@ class VoxelVote:
 
     def add(
         self,
-        points: NDArray[np.floating],
+        xyz_rows: NDArray[np.floating],
         label_values: NDArray[np.integer],
         label_index: NDArray[np.integer],
         T_grid_scan: NDArray[np.floating],
@@ -132,7 +141,8 @@ class VoxelVote:
         """Vote the points of one scan.
 
         Args:
-            points: (N, >=3) gated points in the scan's LiDAR frame, metres.
+            xyz_rows: (3, N) gated points in the scan's LiDAR frame, metres, as rows x, y, z
+                (``points[:, :3].T``; float32 C-contiguous rows are used without a copy).
             label_values: (L_s,) the scan's distinct raw ids (each must be among the vote's).
             label_index: (N,) index of each point's raw id in ``label_values`` (as from
                 ``np.unique(labels, return_inverse=True)``).
@@ -140,11 +150,14 @@ class VoxelVote:
         """
         values = np.asarray(label_values, dtype=np.int64)
         index = np.asarray(label_index)
+        rows = np.ascontiguousarray(xyz_rows, dtype=np.float32)
+        if rows.ndim != 2 or rows.shape[0] != 3 or rows.shape[1] != index.size:
+            raise ConfigError(f"points must be (3, N) rows with N = {index.size} labels, got {rows.shape}")
         if index.size and (index.min() < 0 or index.max() >= values.size):
             raise ConfigError("label index out of range of the scan's label values")
         _accumulate(
             self.counts,
-            np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32),
+            rows,
             index,
             self.label_index(values),
             np.ascontiguousarray(T_grid_scan, dtype=np.float64),
