@@ -54,6 +54,7 @@ class ScanFilter:
 @nb.njit(cache=True, nogil=True)
 def _accumulate(
     counts: NDArray[np.uint16],
+    occupied: NDArray[np.bool_],
     xyz_rows: NDArray[np.float32],
     local_index: NDArray[np.integer],
     to_vote: NDArray[np.int64],
@@ -62,7 +63,7 @@ def _accumulate(
     voxel_size: float,
 ) -> None:
     """Add each point (a column of ``xyz_rows``, (3, N)), moved by ``transform`` (4, 4), to
-    counts[x, y, z, to_vote[local_index]].
+    counts[x, y, z, to_vote[local_index]] and mark occupied[x, y, z].
 
     Counts saturate at 65535 (a voxel sees far fewer points in practice; saturation would only
     matter for a tie of two saturated labels).
@@ -86,8 +87,10 @@ def _accumulate(
         inside = (fx >= 0) & (fy >= 0) & (fz >= 0) & (fx < fnx) & (fy < fny) & (fz < fnz)
         voxel[i] = np.int64((fx * ny + fy) * nz + fz) if inside else -1  # exact: integers < 2^53
     flat = counts.reshape(-1)
+    occupied_flat = occupied.reshape(-1)
     for i in range(px.shape[0]):
         if voxel[i] >= 0:
+            occupied_flat[voxel[i]] = True
             # An unsigned flat index: no negative-index wraparound on the access.
             at = np.uint64(voxel[i] * n_labels + to_vote[local_index[i]])
             if flat[at] < 65535:
@@ -96,23 +99,20 @@ def _accumulate(
 
 @nb.njit(cache=True, nogil=True)
 def _majority(
-    counts: NDArray[np.uint16], values: NDArray[np.int64]
-) -> tuple[NDArray[np.bool_], NDArray[np.uint16]]:
-    """Occupancy (any count) and majority raw id (strictly largest count, first = smallest id)."""
-    nx, ny, nz, n_labels = counts.shape
-    occupied = np.zeros((nx, ny, nz), dtype=np.bool_)
-    labels = np.zeros((nx, ny, nz), dtype=np.uint16)
-    for x in range(nx):
-        for y in range(ny):
-            for z in range(nz):
-                best, best_count = 0, 0
-                for k in range(n_labels):
-                    if counts[x, y, z, k] > best_count:
-                        best, best_count = k, counts[x, y, z, k]
-                if best_count > 0:
-                    occupied[x, y, z] = True
-                    labels[x, y, z] = values[best]
-    return occupied, labels
+    counts: NDArray[np.uint16], values: NDArray[np.int64], occupied: NDArray[np.bool_]
+) -> NDArray[np.uint16]:
+    """Majority raw id of each occupied voxel (strictly largest count, first = smallest id), 0
+    elsewhere; only the occupied voxels (a few percent of the grid) are looked at."""
+    n_labels = counts.shape[3]
+    per_voxel = counts.reshape(-1, n_labels)
+    labels = np.zeros(per_voxel.shape[0], dtype=np.uint16)
+    for v in np.flatnonzero(occupied.reshape(-1)):
+        best, best_count = 0, 0
+        for k in range(n_labels):
+            if per_voxel[v, k] > best_count:
+                best, best_count = k, per_voxel[v, k]
+        labels[v] = values[best]
+    return labels.reshape(occupied.shape)
 
 
 class VoxelVote:
@@ -129,6 +129,7 @@ class VoxelVote:
         self.grid = grid
         self.label_values = values
         self.counts = np.zeros((*grid.dims, values.size), dtype=np.uint16)
+        self.occupied = np.zeros(grid.dims, dtype=np.bool_)  # voxels holding any point
         self._min = np.asarray(grid.min_corner, dtype=np.float64)
 
     def add(
@@ -157,6 +158,7 @@ class VoxelVote:
             raise ConfigError("label index out of range of the scan's label values")
         _accumulate(
             self.counts,
+            self.occupied,
             rows,
             index,
             self.label_index(values),
@@ -176,4 +178,4 @@ class VoxelVote:
     def result(self) -> tuple[NDArray[np.bool_], NDArray[np.uint16]]:
         """(X, Y, Z) occupancy (voxels holding any point) and majority raw id per voxel (ties to the
         smaller id, empty voxels 0)."""
-        return _majority(self.counts, self.label_values)
+        return self.occupied.copy(), _majority(self.counts, self.label_values, self.occupied)
