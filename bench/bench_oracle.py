@@ -82,14 +82,7 @@ def main() -> None:
     from occ_ingest.simulation.groundtruth import in_line_of_sight, sample_surface
     from occ_ingest.simulation.lidar import LidarSimulator, beam_table
     from occ_ingest.simulation.mesh import ANOMALY, SceneMesh
-    from occ_ingest.simulation.oracle import (
-        MaskScore,
-        ideal_points,
-        lidar_ray_mask,
-        score,
-        sensor_mask,
-        sight_mask,
-    )
+    from occ_ingest.simulation.oracle import MaskScore, ideal_points, lidar_ray_mask, score, window_masks
     from occ_ingest.simulation.raycast import Raycaster
     from occ_ingest.simulation.sequence import simulated_scene
 
@@ -171,28 +164,25 @@ def main() -> None:
             for k in [k for k in ideal_cache if k < frame]:
                 del ideal_cache[k]
             window = [frame, *range(frame + 1, min(n, frame + config.future + 1))]
-            T_grid = np.linalg.inv(T_world_lidar[frame]) @ T_world_lidar[window]
             labels = read_voxel_labels(out_seq / "voxels" / f"{frame:06d}.label")
             invalid = read_voxel_bits(out_seq / "voxels" / f"{frame:06d}.invalid")
             truth = read_ground_truth_occupancy(seq_dir, frame)
-            t0 = time.perf_counter()
-            sight = sight_mask(
+            ideal_scans = [ideal(k) for k in window]
+            masks = window_masks(
                 raycaster,
                 truth,
                 invalid,
-                T_world_lidar[frame],
                 T_world_lidar[window],
-                elevation=elevation,
-                ranges=ranges,
+                ideal_scans,
+                [gated(k)[0] for k in window],
+                gate,
+                elevation,
+                GRID,
             )
-            sight_times.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            ray = lidar_ray_mask([gated(k)[0] for k in window], T_grid, GRID)
-            ray_times.append(time.perf_counter() - t0)
-            ideal_scans = [ideal(k) for k in window]
-            t0 = time.perf_counter()
-            sensor = sensor_mask(truth, sight, ideal_scans, T_grid, GRID)
-            sensor_times.append(time.perf_counter() - t0)
+            sight, sensor, ray = masks.sight, masks.sensor, masks.ray
+            sight_times.append(masks.seconds["sight"])
+            ray_times.append(masks.seconds["ray"])
+            sensor_times.append(masks.seconds["sensor"])
             scores = {
                 "sensor": score(labels, truth, sensor),
                 "sight": score(labels, truth, sight),

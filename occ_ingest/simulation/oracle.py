@@ -26,6 +26,7 @@ origin -> point clipped to the grid box; it is an evaluation mask, not part of t
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -266,6 +267,66 @@ def sensor_mask(
     """
     sampled = point_voxels(ideal_scans, T_grid_scans, grid)
     return np.where(np.asarray(truth) != 0, sampled, np.asarray(sight, dtype=bool))
+
+
+@dataclass(frozen=True)
+class WindowMasks:
+    """The three observed masks of one output frame, (X, Y, Z) bool each, and the seconds each took."""
+
+    sight: NDArray[np.bool_]
+    sensor: NDArray[np.bool_]
+    ray: NDArray[np.bool_]
+    seconds: dict[str, float]
+
+
+def window_masks(
+    raycaster: Raycaster,
+    truth: NDArray[np.integer],
+    invalid: NDArray[np.bool_],
+    T_world_window: NDArray[np.floating],
+    ideal_scans: Sequence[NDArray[np.floating]],
+    lidar_scans: Sequence[NDArray[np.floating]],
+    scan_filter: ScanFilter,
+    elevation: tuple[float, float],
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+) -> WindowMasks:
+    """:func:`sight_mask`, :func:`sensor_mask` and :func:`lidar_ray_mask` of one output frame.
+
+    Args:
+        raycaster: the scene's ray caster.
+        truth: (X, Y, Z) ground-truth occupancy of the frame (0 empty, 1 inlier, 2 anomaly).
+        invalid: (X, Y, Z) the frame's ``.invalid`` grid.
+        T_world_window: (K, 4, 4) ground-truth LiDAR poses of the window's scans, the output frame
+            first.
+        ideal_scans: the K ideal scans (:func:`ideal_points`), each in its own LiDAR frame.
+        lidar_scans: the K recorded scans (N_k, >=3), each in its own LiDAR frame, gated as the
+            aggregation gates them.
+        scan_filter: the aggregation's gates (their range gate bounds the sight mask).
+        elevation: the sensor's vertical field of view (min, max), degrees.
+        grid: the voxel grid.
+    """
+    poses = np.asarray(T_world_window, dtype=np.float64).reshape(-1, 4, 4)
+    T_grid_scans = np.linalg.inv(poses[0]) @ poses
+    seconds: dict[str, float] = {}
+    started = time.perf_counter()
+    sight = sight_mask(
+        raycaster,
+        truth,
+        invalid,
+        poses[0],
+        poses,
+        grid,
+        elevation=elevation,
+        ranges=(scan_filter.min_range, scan_filter.max_range),
+    )
+    seconds["sight"] = time.perf_counter() - started
+    started = time.perf_counter()
+    sensor = sensor_mask(truth, sight, ideal_scans, T_grid_scans, grid)
+    seconds["sensor"] = time.perf_counter() - started
+    started = time.perf_counter()
+    ray = lidar_ray_mask(lidar_scans, T_grid_scans, grid)
+    seconds["ray"] = time.perf_counter() - started
+    return WindowMasks(sight=sight, sensor=sensor, ray=ray, seconds=seconds)
 
 
 @dataclass(frozen=True)

@@ -39,14 +39,7 @@ from occ_ingest.formats.scan import read_scan
 from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
 from occ_ingest.simulation import SimulationConfig, read_ground_truth_occupancy, simulate_sequence
 from occ_ingest.simulation.lidar import LidarSimulator, beam_table
-from occ_ingest.simulation.oracle import (
-    MaskScore,
-    ideal_points,
-    lidar_ray_mask,
-    score,
-    sensor_mask,
-    sight_mask,
-)
+from occ_ingest.simulation.oracle import MaskScore, ideal_points, score, window_masks
 from occ_ingest.simulation.raycast import Raycaster
 from occ_ingest.simulation.sequence import simulated_scene
 
@@ -87,22 +80,21 @@ def oracle(tmp_path_factory: pytest.TempPathFactory) -> Oracle:
         invalid = read_voxel_bits(label_file.with_suffix(".invalid"))
         truth = read_ground_truth_occupancy(seq_dir, frame)
         window = [frame, *range(frame + 1, min(SIM.scans, frame + FUTURE + 1))]
-        sight = sight_mask(
-            raycaster,
-            truth,
-            invalid,
-            T_world_lidar[frame],
-            T_world_lidar[window],
-            elevation=ELEVATION,
-            ranges=(gate.min_range, gate.max_range),
-        )
-        T_grid = np.linalg.inv(T_world_lidar[frame]) @ T_world_lidar[window]
         for k in window:
             if k not in ideal:
                 ideal[k] = ideal_points(simulator, T_world_lidar[k], gate)
-        sensor = sensor_mask(truth, sight, [ideal[k] for k in window], T_grid)
         scans = [read_scan(seq_dir / "velodyne" / f"{k:06d}.bin") for k in window]
-        ray = lidar_ray_mask([scan[gate.keep(scan), :3] for scan in scans], T_grid)
+        masks = window_masks(
+            raycaster,
+            truth,
+            invalid,
+            T_world_lidar[window],
+            [ideal[k] for k in window],
+            [scan[gate.keep(scan), :3] for scan in scans],
+            gate,
+            ELEVATION,
+        )
+        sight, sensor, ray = masks.sight, masks.sensor, masks.ray
         outside_ray[frame] = int(np.count_nonzero((labels != 0) & ~ray))
         result[frame] = {
             "sensor": score(labels, truth, sensor),
