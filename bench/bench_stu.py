@@ -113,9 +113,12 @@ def main() -> None:
     print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     run_child(half, work / "warm-up")  # compiles numba's cache, so no timed run pays for it
     runs = {"full": [], "half": []}
-    for _ in range(args.repeat):  # interleaved, the machine is shared
-        runs["full"].append(run_child(data, work / "out-full"))
-        runs["half"].append(run_child(half, work / "out-half"))
+    # Interleaved, the machine is shared. Each run writes a new folder, as a first conversion (and the
+    # reference's runs) do: on ext4 a file renamed over an existing one is flushed at once
+    # (auto_da_alloc; ~70 ms per 8 MB file here), and deleting the last run's files costs too.
+    for run in range(args.repeat):
+        runs["full"].append(run_child(data, work / f"out-full-{run}"))
+        runs["half"].append(run_child(half, work / f"out-half-{run}"))
     for name, results in runs.items():
         per_frame = [r["wall"] / r["frames"] for r in results]
         best = results[per_frame.index(statistics.median_low(per_frame))]
