@@ -202,11 +202,8 @@ def _pass(
     if 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz:  # reaching the origin's voxel sees it
         end = _brick(ex + _PAD, ey + _PAD, ez + _PAD, nby, nbz)
         cells[end] |= _STOP  # inside the grid no cell has it otherwise
-    # A step moves the offset by the inner stride (16, 4, 1), or to the neighbouring brick when the
-    # inner coordinate is at the brick's edge (brick strides nby*nbz*64, nbz*64, 64). Offsets are
-    # unsigned (steps add their two's complement), so array accesses skip numba's negative-index
-    # wraparound.
-    # Everything a walk needs from its start's x (y, z) index, per index (no divisions per walk).
+    # Everything a walk needs from its start's x (y, z) index, per index (no 1 / |d| per walk):
+    # inner strides 16, 4, 1; brick strides nby*nbz*64, nbz*64, 64.
     tdx_of, ix_of, wx_of, mx_of, slab_x = _axis_steps(nx, origin[0], 16, nby * nbz * 64, 4, _SLAB0_X)
     tdy_of, iy_of, wy_of, my_of, slab_y = _axis_steps(ny, origin[1], 4, nbz * 64, 2, _SLAB0_Y)
     tdz_of, iz_of, wz_of, mz_of, slab_z = _axis_steps(nz, origin[2], 1, 64, 0, _SLAB0_Z)
