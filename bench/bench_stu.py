@@ -114,8 +114,8 @@ def main() -> None:
     run_child(half, work / "warm-up")  # compiles numba's cache, so no timed run pays for it
     runs = {"full": [], "half": []}
     # Interleaved, the machine is shared. Each run writes a new folder, as a first conversion (and the
-    # reference's runs) do: on ext4 a file renamed over an existing one is flushed at once
-    # (auto_da_alloc; ~70 ms per 8 MB file here), and deleting the last run's files costs too.
+    # reference's runs) do: on ext4 renaming over a file written moments before waits for its flush
+    # (auto_da_alloc; 60-76 ms per 8 MB file here, against ~3 ms for a new file or an older one).
     for run in range(args.repeat):
         runs["full"].append(run_child(data, work / f"out-full-{run}"))
         runs["half"].append(run_child(half, work / f"out-half-{run}"))
