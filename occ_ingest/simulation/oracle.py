@@ -45,6 +45,17 @@ ANOMALY = 2
 
 
 @nb.njit(cache=True, inline="always")
+def _axis_start(o: float, d: float, i: int) -> tuple[int, float, float]:  # pragma: no cover - compiled
+    """Along one axis of a segment from ``o`` with direction ``d`` (voxel units), starting in voxel
+    ``i``: the index step, the t between boundaries and the t of the first boundary."""
+    if d > 0:
+        return 1, 1.0 / d, (i + 1 - o) / d
+    if d < 0:
+        return -1, -1.0 / d, (i - o) / d
+    return 0, np.inf, np.inf
+
+
+@nb.njit(cache=True, inline="always")
 def _trace_one(
     ox: float,
     oy: float,
@@ -78,25 +89,9 @@ def _trace_one(
     x = min(max(int(np.floor(sx)), 0), nx - 1)
     y = min(max(int(np.floor(sy)), 0), ny - 1)
     z = min(max(int(np.floor(sz)), 0), nz - 1)
-    inf = np.inf
-    if dx > 0:
-        stx, tdx, tx = 1, 1.0 / dx, (x + 1 - ox) / dx
-    elif dx < 0:
-        stx, tdx, tx = -1, -1.0 / dx, (x - ox) / dx
-    else:
-        stx, tdx, tx = 0, inf, inf
-    if dy > 0:
-        sty, tdy, ty = 1, 1.0 / dy, (y + 1 - oy) / dy
-    elif dy < 0:
-        sty, tdy, ty = -1, -1.0 / dy, (y - oy) / dy
-    else:
-        sty, tdy, ty = 0, inf, inf
-    if dz > 0:
-        stz, tdz, tz = 1, 1.0 / dz, (z + 1 - oz) / dz
-    elif dz < 0:
-        stz, tdz, tz = -1, -1.0 / dz, (z - oz) / dz
-    else:
-        stz, tdz, tz = 0, inf, inf
+    stx, tdx, tx = _axis_start(ox, dx, x)
+    sty, tdy, ty = _axis_start(oy, dy, y)
+    stz, tdz, tz = _axis_start(oz, dz, z)
     while True:
         mask[(x * ny + y) * nz + z] = 1
         if tx <= ty and tx <= tz:
