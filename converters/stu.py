@@ -263,6 +263,12 @@ class _Scan:
     labelled: bool  # any raw point with a label > 0 (the reference's frame test)
 
 
+def _finite_rows(points: NDArray[np.floating]) -> NDArray[np.bool_]:
+    """(N,) rows of an (N, >=3) scan whose x, y and z are finite (column by column:
+    ``np.isfinite(points[:, :3]).all(axis=1)`` on the strided view is ~10x slower)."""
+    return np.isfinite(points[:, 0]) & np.isfinite(points[:, 1]) & np.isfinite(points[:, 2])
+
+
 class _ScanCache:
     """Sliding window of gated scans: each scan is read and filtered once."""
 
@@ -290,7 +296,7 @@ class _ScanCache:
         for index in range(n_scans):
             if index not in self._nonfinite:
                 raw = read_scan(self.sequence.scans[index])
-                self._nonfinite[index] = int(np.count_nonzero(~np.all(np.isfinite(raw[:, :3]), axis=1)))
+                self._nonfinite[index] = len(raw) - int(np.count_nonzero(_finite_rows(raw)))
         return sum(self._nonfinite[i] for i in range(n_scans))
 
     def _load(self, index: int) -> _Scan:
@@ -301,9 +307,7 @@ class _ScanCache:
         else:
             labels = np.zeros(len(raw), dtype=np.uint16)
         xyz = raw[:, :3]
-        # Column by column: np.isfinite(xyz).all(axis=1) on the strided view is ~10x slower.
-        finite = np.isfinite(raw[:, 0]) & np.isfinite(raw[:, 1]) & np.isfinite(raw[:, 2])
-        n_finite = int(np.count_nonzero(finite))
+        n_finite = int(np.count_nonzero(_finite_rows(xyz)))
         if n_finite == 0:
             raise InputError(f"{path}: no finite points")
         self._nonfinite[index] = len(raw) - n_finite
@@ -316,7 +320,7 @@ class _ScanCache:
         )
         index_of[values] = np.arange(values.size)
         return _Scan(
-            xyz_rows=np.stack([np.compress(keep, raw[:, axis]) for axis in range(3)]),
+            xyz_rows=np.stack([np.compress(keep, xyz[:, axis]) for axis in range(3)]),
             label_values=values.astype(np.int64),
             label_index=index_of[kept_labels],
             n_raw=len(raw),
@@ -375,7 +379,7 @@ def load_or_estimate_poses(
     for index in range(n_needed):
         raw = read_scan(sequence.scans[index])
         try:
-            poses.append(odometry.register(raw[np.all(np.isfinite(raw[:, :3]), axis=1)]))
+            poses.append(odometry.register(raw[_finite_rows(raw)]))
         except InputError as err:  # name the scan file in the one-line message
             raise InputError(f"{sequence.scans[index]}: {err}") from err
         if on_scan is not None:
@@ -639,9 +643,13 @@ def convert_sequence(
             cache.get(scan_index)
         computing[frame] = pool.submit(compute, frame) if pool is not None else _done(compute(frame))
 
+    def kept(paths: dict[str, Path]) -> bool:
+        """A frame an interrupted run already wrote completely (resuming)."""
+        return resume and all(p.exists() for p in paths.values())
+
     def needs_compute(frame: int) -> bool:
         cache.evict_before(min([frame, *computing]))  # frames started earlier keep their windows
-        if resume and all(p.exists() for p in _frame_paths(out_seq, labels_dir, frame).values()):
+        if kept(_frame_paths(out_seq, labels_dir, frame)):
             return False
         window = window_of(frame)
         return sequence.labels is None or any(cache.get(s).labelled for s in window[1:] or window)
@@ -657,7 +665,7 @@ def convert_sequence(
             window = window_of(frame)
             paths = _frame_paths(out_seq, labels_dir, frame)
             if frame not in computing:
-                if resume and all(p.exists() for p in paths.values()):
+                if kept(paths):
                     current = cache.get(frame)
                     stats.append(_stats_from_files(frame, paths, current.n_raw, len(window), config.grid))
                     images.write(frame, False)  # an interrupted run may have stopped before the image
