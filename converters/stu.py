@@ -42,6 +42,7 @@ IMAGE_FOLDER = "port_a_cam_0"
 CAMERA_CONFIG = "camera_config"
 DOWNSAMPLE_SCALES = {"1_2": 2, "1_8": 8}
 ANOMALY_RAW_ID = 2
+OPEN_END = 2**31 - 1  # the end of a frame range given without one (``--frames 10:``)
 PoseSource = Literal["auto", "kiss-icp", "file"]
 BinOccupancy = Literal["label", "any"]
 # .bin (current scan), .label (majority raw ids), .occluded, .invalid: (X, Y, Z) grids of one frame
@@ -572,7 +573,7 @@ def convert_sequence(
     frames = output_frames(n_scans, config.stride, config.frames)
     if not frames:
         first, last = config.frames or (0, n_scans)
-        shown = f"{first}:{last if last < 2**31 - 1 else ''}"
+        shown = f"{first}:{last if last < OPEN_END else ''}"
         raise ConfigError(
             f"--frames {shown} selects no output frame of {n_scans} scans (stride {config.stride})"
         )

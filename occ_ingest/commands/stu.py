@@ -16,12 +16,13 @@ PANEL_AGG = "Aggregation (defaults: the reference release config)"
 
 def parse_frames(text: str | None) -> tuple[int, int] | None:
     """``START:END`` (END exclusive; either may be empty; ``N`` alone is frame N) -> (start, end)."""
+    from converters.stu import OPEN_END
     from occ_ingest.frame_range import parse_frame_range
 
     start, end = parse_frame_range(text)
     if start is None and end is None:
         return None
-    return (start or 0, end if end is not None else 2**31 - 1)
+    return (start or 0, end if end is not None else OPEN_END)
 
 
 def parse_ego_box(text: str) -> tuple[float, float, float] | None:
