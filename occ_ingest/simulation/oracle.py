@@ -297,7 +297,7 @@ def window_masks(
         lidar_scans: the K recorded scans (N_k, >=3), each in its own LiDAR frame, gated as the
             aggregation gates them.
         scan_filter: the aggregation's gates (their range gate bounds the sight mask).
-        elevation: the sensor's vertical field of view (min, max), degrees.
+        elevation: the sensor's vertical field of view (min, max), radians.
         grid: the voxel grid.
     """
     poses = np.asarray(T_world_window, dtype=np.float64).reshape(-1, 4, 4)
