@@ -8,6 +8,7 @@ pipeline only sees this protocol, so a new recording format is one module and it
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -24,8 +25,8 @@ class Scan:
         intensity: (N,) float32, the source's documented scale (STU/KITTI: reflectivity / 255).
         labels: (N,) uint16 raw semantic ids, or None for an unlabelled recording.
         time_s: start time of the sweep in seconds (sensor or recording clock).
-        point_times: (N,) float64 per-point time offsets in [0, 1] of the sweep (kiss-icp's deskew
-            convention), or None when the source has no per-point time.
+        point_times: (N,) float64 per-point time offsets in seconds after ``time_s``, or None when the
+            source has no per-point time (the odometry adapter converts them for kiss-icp's deskew).
     """
 
     points: NDArray[np.float32]
@@ -53,3 +54,20 @@ class ScanSource(Protocol):
     def scan(self, index: int) -> Scan: ...
 
     def describe(self) -> dict[str, object]: ...
+
+
+@dataclass(frozen=True)
+class SourceOptions:
+    """Options a source may use when it is opened (each source ignores what it has no use for).
+
+    Attributes:
+        topic: bag topic to read (None: the only candidate, else an error listing them).
+        meta: Ouster sensor metadata JSON (None: the file beside the recording).
+        labels: folder of ``NNNNNN.label`` files for a labelled recording (one per scan).
+        sequence: sequence name inside a dataset folder (SemanticKITTI/STU layout).
+    """
+
+    topic: str | None = None
+    meta: Path | None = None
+    labels: Path | None = None
+    sequence: str | None = None
