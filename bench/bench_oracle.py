@@ -73,7 +73,8 @@ def main() -> None:
     parser.add_argument("--kiss", action="store_true", help="also run kiss-icp and print its drift")
     args = parser.parse_args()
 
-    from converters.stu import StuConfig, convert_sequence, open_sequence
+    from converters.folder_source import open_sequence
+    from converters.voxelize import VoxelizeConfig, convert_sequence
     from occ_ingest.errors import InputError
     from occ_ingest.formats.poses import read_poses
     from occ_ingest.formats.scan import read_labels, read_scan
@@ -91,7 +92,7 @@ def main() -> None:
     root = args.root if args.root is not None else ensure_sample("1")
     seq_dir = root / "1"
     print(f"sample {seq_dir} ({time.perf_counter() - t0:.1f} s)")
-    config = StuConfig(poses="file", label_map="stu")  # release config: 70 future scans, stride 5
+    config = VoxelizeConfig(poses="file", label_map="stu")  # release config: 70 future scans, stride 5
     scene, _, T_world_lidar = simulated_scene(SimulationConfig(scans=args.scans, seed=args.seed))
     written = read_poses(seq_dir / "ground_truth" / "poses_lidar.txt")
     if len(written) != len(T_world_lidar) or not np.allclose(

@@ -47,11 +47,12 @@ def prefix_sequence(root: Path, scans: int, target: Path) -> Path:
 
 def child(root: str, out: str) -> None:
     """Convert once and print timings as JSON (run in a fresh process)."""
-    from converters.stu import StuConfig, convert_sequence, open_sequence
+    from converters.folder_source import open_sequence
+    from converters.voxelize import VoxelizeConfig, convert_sequence
 
     sequence = open_sequence(Path(root), "bench")
     started = time.perf_counter()
-    result = convert_sequence(sequence, Path(out), StuConfig(poses="file"), force=True)
+    result = convert_sequence(sequence, Path(out), VoxelizeConfig(poses="file"), force=True)
     wall = time.perf_counter() - started
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps({"wall": wall, "frames": result.written, "seconds": result.seconds, "peak_mb": peak_mb}))
@@ -68,18 +69,19 @@ def visibility_ratio(root: Path) -> tuple[float, float]:
     """Seconds of reference vs naive (exact) visibility on frame 0's aggregated grid."""
     import numpy as np
 
-    from converters.stu import StuConfig, _ScanCache, load_or_estimate_poses, open_sequence
+    from converters.folder_source import open_sequence
+    from converters.voxelize import VoxelizeConfig, gate_scan, load_or_estimate_poses
     from occ_ingest.aggregation import VoxelVote
     from occ_ingest.visibility import occluded_and_invalid
 
     sequence = open_sequence(root, "bench")
-    config = StuConfig(poses="file")
-    cache = _ScanCache(sequence, config.scan_filter)
+    config = VoxelizeConfig(poses="file")
     poses, _ = load_or_estimate_poses(sequence, config, len(sequence.scans))
     window = list(range(min(71, len(sequence.scans))))
-    vote = VoxelVote(config.grid, np.unique(np.concatenate([cache.get(s).label_values for s in window])))
+    scans = {s: gate_scan(sequence.scan(s), config.scan_filter, str(sequence.scans[s])) for s in window}
+    vote = VoxelVote(config.grid, np.unique(np.concatenate([scans[s].label_values for s in window])))
     for s in window:
-        scan = cache.get(s)
+        scan = scans[s]
         vote.add(scan.xyz_rows, scan.label_values, scan.label_index, poses[s])
     origins = poses[window, :3, 3]
     occupied, _ = vote.result()

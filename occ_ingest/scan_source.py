@@ -9,10 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from calib.kitti import KittiCalib
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,13 +50,71 @@ class ScanSource(Protocol):
     manifest records about the input (paths, counts, checksums): a JSON-able dict.
     """
 
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def __len__(self) -> int: ...
 
     def scan(self, index: int) -> Scan: ...
 
     def describe(self) -> dict[str, object]: ...
+
+
+# Optional capabilities: a source implements those its recordings carry; the pipeline tests for
+# them with isinstance (each is a separate small protocol, so a source states exactly what it has).
+
+
+@runtime_checkable
+class NamesScans(Protocol):
+    """Sources whose scans have their own names (files) for messages."""
+
+    def scan_origin(self, index: int) -> str:
+        """The file (or packet range) scan ``index`` was read from."""
+        ...
+
+
+@runtime_checkable
+class HasPoses(Protocol):
+    """Poses recorded with the scans (e.g. a ``poses.txt``)."""
+
+    def poses(self) -> NDArray[np.float64] | None:
+        """(N, 4, 4) ``T_world_lidar`` (world = LiDAR frame of scan 0), one per scan, or None."""
+        ...
+
+    def poses_origin(self) -> str:
+        """Where the poses are read from (a file path), for messages."""
+        ...
+
+
+@runtime_checkable
+class HasCalib(Protocol):
+    """A KITTI ``calib.txt`` of the recording."""
+
+    def calib(self) -> KittiCalib | None: ...
+
+    def calib_origin(self) -> str:
+        """Where the calibration is read from (a file path), for messages."""
+        ...
+
+
+@runtime_checkable
+class HasTimes(Protocol):
+    """Scan times known without reading the scans (e.g. a ``times.txt``)."""
+
+    def times(self) -> NDArray[np.float64] | None:
+        """(N,) scan start times in seconds, or None."""
+        ...
+
+
+@runtime_checkable
+class HasCamera(Protocol):
+    """STU front-camera images and the ``camera_config`` folder that calibrates them."""
+
+    def camera_config(self) -> Path | None: ...
+
+    def image(self, index: int) -> Path | None:
+        """The raw (distorted) image file of scan ``index``, or None."""
+        ...
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.stu import StuConfig, convert_sequence, open_sequence, output_frames
+from converters.folder_source import open_sequence
+from converters.voxelize import VoxelizeConfig, convert_sequence, output_frames
 from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
 from occ_ingest.visibility import occluded_and_invalid
 from tests.stu.helpers import SMALL_GRID, pose, write_sequence, written_frames
@@ -56,7 +57,7 @@ def test_output_frames_follow_the_stride_and_frames_range() -> None:
 def labelled_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     base = tmp_path_factory.mktemp("frames")
     make_sequence(base / "in", labelled=True)
-    convert_sequence(open_sequence(base / "in", "3"), base / "out", StuConfig(future=3, grid=SMALL_GRID))
+    convert_sequence(open_sequence(base / "in", "3"), base / "out", VoxelizeConfig(future=3, grid=SMALL_GRID))
     return base / "out"
 
 
@@ -105,7 +106,7 @@ def test_anomaly_voxels_and_targets(labelled_run: Path) -> None:
 @pytest.mark.parametrize("bin_occupancy", ["label", "any"])
 def test_unlabelled_sequence_still_produces_occupancy(tmp_path: Path, bin_occupancy: str) -> None:
     make_sequence(tmp_path / "in", labelled=False)
-    config = StuConfig(future=3, grid=SMALL_GRID, bin_occupancy=bin_occupancy)  # type: ignore[arg-type]
+    config = VoxelizeConfig(future=3, grid=SMALL_GRID, bin_occupancy=bin_occupancy)  # type: ignore[arg-type]
     result = convert_sequence(open_sequence(tmp_path / "in", "3"), tmp_path / "out", config)
     assert result.skipped_unlabelled == []
     assert written_frames(tmp_path / "out", "3") == [0, 5, 10]  # no label test without labels

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.stu import StuConfig, StuResult, convert_sequence, open_sequence
+from converters.folder_source import open_sequence
+from converters.voxelize import VoxelizeConfig, VoxelizeResult, convert_sequence
 from occ_ingest.aggregation import ScanFilter
 from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
 from occ_ingest.grid import SEMANTIC_KITTI_GRID
@@ -75,11 +76,11 @@ EXPECTED_LABELS_1 = {(2, 170, 11): 1, (75, 77, 12): 2}
 
 
 @pytest.fixture(scope="module")
-def golden(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, StuResult]:
+def golden(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, VoxelizeResult]:
     base = tmp_path_factory.mktemp("golden")
     scans, labels = _scans()
     write_sequence(base / "in", "07", scans, labels, POSES)
-    config = StuConfig(future=2, stride=1, frames=(0, 2))
+    config = VoxelizeConfig(future=2, stride=1, frames=(0, 2))
     result = convert_sequence(open_sequence(base / "in", "07"), base / "out", config)
     return base / "out", result
 
@@ -88,7 +89,7 @@ def _nonzero(grid: np.ndarray) -> dict[tuple[int, ...], int]:
     return {tuple(int(v) for v in idx): int(grid[tuple(idx)]) for idx in np.argwhere(grid)}
 
 
-def test_point_lands_at_its_voxel_byte_and_bit(golden: tuple[Path, StuResult]) -> None:
+def test_point_lands_at_its_voxel_byte_and_bit(golden: tuple[Path, VoxelizeResult]) -> None:
     out, _ = golden
     flat = (50 * 256 + 102) * 32 + 11  # C order over (X, Y, Z), z fastest
     assert flat == 412875
@@ -108,7 +109,7 @@ def test_grid_index_matches_the_hand_computed_voxel() -> None:
     assert index.tolist() == [[50, 102, 11], [0, 128, 10]]
 
 
-def test_frame0_labels_votes_and_gates(golden: tuple[Path, StuResult]) -> None:
+def test_frame0_labels_votes_and_gates(golden: tuple[Path, VoxelizeResult]) -> None:
     out, _ = golden
     labels = read_voxel_labels(out / "07" / "voxels" / "000000.label")
     # Ties to the smaller id, 3:1 majority, cross-scan tie, gates in each scan's own frame, future scans
@@ -118,7 +119,7 @@ def test_frame0_labels_votes_and_gates(golden: tuple[Path, StuResult]) -> None:
         assert labels[dropped] == 0
 
 
-def test_bin_is_the_current_scan_majority(golden: tuple[Path, StuResult]) -> None:
+def test_bin_is_the_current_scan_majority(golden: tuple[Path, VoxelizeResult]) -> None:
     out, _ = golden
     bins = read_voxel_bits(out / "07" / "voxels" / "000000.bin")
     assert set(_nonzero(bins)) == EXPECTED_BIN_0
@@ -126,7 +127,7 @@ def test_bin_is_the_current_scan_majority(golden: tuple[Path, StuResult]) -> Non
     assert not bins[7, 130, 11] and not bins[200, 153, 10]  # future scans only
 
 
-def test_majority_zero_voxel_still_blocks_lines_of_sight(golden: tuple[Path, StuResult]) -> None:
+def test_majority_zero_voxel_still_blocks_lines_of_sight(golden: tuple[Path, VoxelizeResult]) -> None:
     out, _ = golden
     labels = read_voxel_labels(out / "07" / "voxels" / "000000.label")
     occluded = read_voxel_bits(out / "07" / "voxels" / "000000.occluded")
@@ -142,7 +143,9 @@ def test_majority_zero_voxel_still_blocks_lines_of_sight(golden: tuple[Path, Stu
     assert not np.any(invalid & ~occluded)
 
 
-def test_static_object_lands_in_the_same_place_from_a_moving_sensor(golden: tuple[Path, StuResult]) -> None:
+def test_static_object_lands_in_the_same_place_from_a_moving_sensor(
+    golden: tuple[Path, VoxelizeResult],
+) -> None:
     out, result = golden
     assert [f.frame for f in result.frames] == [0, 1]
     labels_1 = read_voxel_labels(out / "07" / "voxels" / "000001.label")
@@ -153,7 +156,7 @@ def test_static_object_lands_in_the_same_place_from_a_moving_sensor(golden: tupl
     assert set(_nonzero(bins_1)) == {(2, 170, 11), (75, 77, 12)}
 
 
-def test_frame_statistics(golden: tuple[Path, StuResult]) -> None:
+def test_frame_statistics(golden: tuple[Path, VoxelizeResult]) -> None:
     _, result = golden
     frame0, frame1 = result.frames
     assert (frame0.frame, frame0.scans, frame0.points) == (0, 3, 18)

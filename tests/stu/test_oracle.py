@@ -34,7 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from converters.stu import StuConfig, convert_sequence, open_sequence
+from converters.folder_source import open_sequence
+from converters.voxelize import VoxelizeConfig, convert_sequence
 from occ_ingest.formats.scan import read_scan
 from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
 from occ_ingest.simulation import SimulationConfig, read_ground_truth_occupancy, simulate_sequence
@@ -45,7 +46,7 @@ from occ_ingest.simulation.sequence import simulated_scene
 
 SIM = SimulationConfig(scans=40, seed=3, images=False)
 FUTURE = 30
-CONFIG = StuConfig(poses="file", future=FUTURE, stride=5, frames=(0, 11), label_map="stu")
+CONFIG = VoxelizeConfig(poses="file", future=FUTURE, stride=5, frames=(0, 11), label_map="stu")
 _ALTITUDES = beam_table()[0]
 ELEVATION = (float(_ALTITUDES.min()), float(_ALTITUDES.max()))  # the OS-1-128's vertical field of view
 MASKS = ("sensor", "sight", "walk", "ray", "ray & sight")

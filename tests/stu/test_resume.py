@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from converters.stu import ProgressCallback, StuConfig, StuResult, convert_sequence, open_sequence
+from converters.folder_source import open_sequence
+from converters.voxelize import ProgressCallback, VoxelizeConfig, VoxelizeResult, convert_sequence
 from occ_ingest.errors import OutputExistsError
+from occ_ingest.executors import InlineExecutor, ProcessExecutor, ThreadExecutor
 from tests.stu.helpers import (
     SMALL_GRID,
     frame_files,
@@ -21,7 +24,7 @@ from tests.stu.helpers import (
 
 N_SCANS = 6
 FirstRun = tuple[Path, Path, dict[Path, int], dict[Path, bytes]]
-CONFIG = StuConfig(future=2, stride=1, grid=SMALL_GRID)
+CONFIG = VoxelizeConfig(future=2, stride=1, grid=SMALL_GRID)
 
 
 def make_sequence(root: Path) -> None:
@@ -35,10 +38,10 @@ def make_sequence(root: Path) -> None:
 def convert(
     root: Path,
     out: Path,
-    config: StuConfig = CONFIG,
+    config: VoxelizeConfig = CONFIG,
     force: bool = False,
     progress: ProgressCallback | None = None,
-) -> StuResult:
+) -> VoxelizeResult:
     return convert_sequence(open_sequence(root, "5"), out, config, force=force, progress=progress)
 
 
@@ -89,7 +92,7 @@ def test_other_config_is_refused_without_force_and_redone_with_it(
     first_run: FirstRun,
 ) -> None:
     root, out, files, _ = first_run
-    other = StuConfig(future=1, stride=1, grid=SMALL_GRID)
+    other = VoxelizeConfig(future=1, stride=1, grid=SMALL_GRID)
     with pytest.raises(
         OutputExistsError, match=r"manifest\.json: output was made with another config .*--force"
     ):
@@ -164,15 +167,25 @@ def test_outputs_are_written_atomically(tmp_path: Path, monkeypatch: pytest.Monk
     assert written_frames(out, "5") == []  # .label is written last: the frame is not listed
 
 
-@pytest.mark.parametrize("jobs", [1, 3])
-def test_frames_computed_in_parallel_or_one_by_one_are_identical(
-    first_run: FirstRun, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, jobs: int
-) -> None:
+EXECUTORS = {
+    "inline": InlineExecutor(),
+    "threads-1": ThreadExecutor(1),
+    "threads-3": ThreadExecutor(3),
+    "processes-2": ProcessExecutor(2),
+}
+
+
+@pytest.mark.parametrize("name", list(EXECUTORS))
+def test_every_executor_writes_the_same_bytes(first_run: FirstRun, tmp_path: Path, name: str) -> None:
     root, out, files, contents = first_run
-    monkeypatch.setattr("converters.stu._frame_jobs", lambda n_frames: min(jobs, n_frames))
-    other = tmp_path / f"out_{jobs}"
-    result = convert(root, other)
+    other = tmp_path / f"out_{name}"
+    result = convert_sequence(open_sequence(root, "5"), other, CONFIG, EXECUTORS[name])
     assert result.written == N_SCANS
     for path in files:
         if path.name != "manifest.json":
             assert (other / path.relative_to(out)).read_bytes() == contents[path], path
+    manifest, expected = (
+        json.loads(p.read_text()) for p in (other / "5" / "manifest.json", out / "5" / "manifest.json")
+    )
+    for key in ("config_digest", "frames", "nonfinite_points_dropped", "frames_skipped_unlabelled"):
+        assert manifest[key] == expected[key], key

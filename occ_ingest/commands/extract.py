@@ -1,0 +1,73 @@
+"""``occ-ingest extract SOURCE --out DIR``: any LiDAR recording to a SemanticKITTI/STU folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from occ_ingest.commands.source_options import (
+    LabelsOption,
+    MetaOption,
+    SeqOption,
+    SourceArgument,
+    SourceNameOption,
+    TopicOption,
+    open_cli_source,
+)
+
+
+def extract(
+    source: SourceArgument,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output dataset root DIR (DIR/<seq>/velodyne).")],
+    seq: SeqOption = None,
+    source_name: SourceNameOption = None,
+    topic: TopicOption = None,
+    meta: MetaOption = None,
+    labels: LabelsOption = None,
+    poses: Annotated[
+        str,
+        typer.Option(help="none, kiss-icp (LiDAR odometry) or file (the recording's poses) for poses.txt."),
+    ] = "none",
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing sequence folder.")] = False,
+) -> int:
+    """Write a LiDAR recording as a SemanticKITTI / STU sequence folder.
+
+    DIR/<seq>/velodyne/NNNNNN.bin (float32 x, y, z, intensity), labels/NNNNNN.label when the
+    recording is labelled, times.txt, manifest.json and, with --poses, poses.txt (KITTI camera
+    convention) and calib.txt. Every other occ-ingest command (stu, view, check) reads the result.
+    """
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn
+
+    from converters.extract import ExtractConfig
+    from converters.extract import extract as extract_source
+
+    config = ExtractConfig(poses=poses)  # type: ignore[arg-type]  # validated by ExtractConfig
+    opened = open_cli_source(source, seq, source_name, topic, meta, labels)
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), console=console
+    ) as bar:
+        tasks: dict[str, TaskID] = {}
+
+        def progress(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(f"extract {stage}", total=total)
+            bar.update(tasks[stage], completed=done)
+
+        result = extract_source(opened, out, seq or opened.name, config, force=force, progress=progress)
+    what = "labelled " if result.labelled else ""
+    console.print(
+        f"{result.seq_dir}: {result.scans} {what}scans"
+        + (", poses.txt and calib.txt" if result.poses else ""),
+        markup=False,
+        highlight=False,
+    )
+    return 0
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``extract`` to the app."""
+    app.command("extract")(extract)

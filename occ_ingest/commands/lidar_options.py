@@ -1,0 +1,338 @@
+"""Options ``stu`` and ``voxelize`` share, declared once, and the conversion both run.
+
+:func:`with_voxelize_options` appends the shared options to a command's own and hands the command
+one :class:`VoxelizeOptions` instead. ``JobsOption`` is also the ``--jobs`` of the stereo commands.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from occ_ingest.errors import ConfigError
+
+if TYPE_CHECKING:
+    from converters.voxelize import VoxelizeConfig, VoxelizeResult
+    from occ_ingest.executors import ExecutionConfig
+    from occ_ingest.scan_source import ScanSource
+
+PANEL_IO = "Input and output"
+PANEL_AGG = "Aggregation (defaults: the reference release config)"
+PANEL_RUN = "Execution (the output does not depend on it)"
+
+JobsOption = Annotated[
+    int | None,
+    typer.Option(
+        "--jobs",
+        "-j",
+        help="Frames computed at once (workers); 1 computes in the calling thread. Default: one per core.",
+        rich_help_panel=PANEL_RUN,
+    ),
+]
+
+
+def parse_frames(text: str | None) -> tuple[int, int | None] | None:
+    """``START:END`` (END exclusive; either may be empty; ``N`` alone is frame N) -> (start, end)."""
+    from occ_ingest.frame_range import parse_frame_range
+
+    start, end = parse_frame_range(text)
+    if start is None and end is None:
+        return None
+    return (start or 0, end)
+
+
+def parse_ego_box(text: str) -> tuple[float, float, float] | None:
+    """``X_MIN,X_MAX,Y_ABS`` in metres, or ``none``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        x_min, x_max, y_abs = (float(v) for v in text.split(","))
+    except ValueError as err:
+        raise ConfigError(f"--ego-box must be X_MIN,X_MAX,Y_ABS or none, got {text!r}") from err
+    return (x_min, x_max, y_abs)
+
+
+def _option(name: str, annotation: Any, default: Any) -> inspect.Parameter:
+    return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=annotation, default=default)
+
+
+# The shared options: (name, type with its typer.Option, default). Defaults: the release config.
+SHARED_OPTIONS = (
+    _option(
+        "out",
+        Annotated[Path, typer.Option("--out", help="Output dataset root.", rich_help_panel=PANEL_IO)],
+        Path("vaa-stu"),
+    ),
+    _option(
+        "poses",
+        Annotated[
+            str,
+            typer.Option(
+                "--poses",
+                help="kiss-icp (LiDAR odometry) or file (the recording's poses: <seq>/poses.txt, KITTI "
+                "camera convention with the input calib Tr). Default: file when there are poses, else "
+                "kiss-icp.",
+                rich_help_panel=PANEL_AGG,
+            ),
+        ],
+        "auto",
+    ),
+    _option(
+        "future",
+        Annotated[int, typer.Option(help="Future scans aggregated per frame.", rich_help_panel=PANEL_AGG)],
+        70,
+    ),
+    _option(
+        "stride", Annotated[int, typer.Option(help="Write every N-th scan.", rich_help_panel=PANEL_AGG)], 5
+    ),
+    _option(
+        "min_range",
+        Annotated[float, typer.Option(help="Drop points closer (m).", rich_help_panel=PANEL_AGG)],
+        2.5,
+    ),
+    _option(
+        "max_range",
+        Annotated[float, typer.Option(help="Drop points farther (m).", rich_help_panel=PANEL_AGG)],
+        70.0,
+    ),
+    _option(
+        "ego_box",
+        Annotated[
+            str,
+            typer.Option(
+                help="Drop X_MIN < x < X_MAX, |y| < Y_ABS (m, scan frame), or none.",
+                rich_help_panel=PANEL_AGG,
+            ),
+        ],
+        "-2,3,2",
+    ),
+    _option(
+        "frames",
+        Annotated[
+            str | None,
+            typer.Option(
+                help="Only output frames in START:END (scan indices, END exclusive; 10:, :50 or 7 alone).",
+                rich_help_panel=PANEL_IO,
+            ),
+        ],
+        None,
+    ),
+    _option(
+        "label_map",
+        Annotated[
+            str,
+            typer.Option(
+                help="Label map for labels/*_1_X.npy: occood, stu or a YAML path.", rich_help_panel=PANEL_IO
+            ),
+        ],
+        "occood",
+    ),
+    _option(
+        "visibility",
+        Annotated[
+            str,
+            typer.Option(
+                help="reference (gen_data's walk cache) or exact (every voxel walked).",
+                rich_help_panel=PANEL_AGG,
+            ),
+        ],
+        "reference",
+    ),
+    _option(
+        "bin_occupancy",
+        Annotated[
+            str,
+            typer.Option(
+                help="label (reference: majority label != 0) or any (any point) for .bin.",
+                rich_help_panel=PANEL_AGG,
+            ),
+        ],
+        "label",
+    ),
+    _option(
+        "rerun",
+        Annotated[
+            Path | None,
+            typer.Option(
+                help="Also log the frames to this Rerun .rrd while converting.", rich_help_panel=PANEL_IO
+            ),
+        ],
+        None,
+    ),
+    _option("jobs", JobsOption, None),
+    _option(
+        "executor",
+        Annotated[
+            str,
+            typer.Option(
+                help="Where frames are computed: auto (threads, or inline for one job), inline, threads, "
+                "processes.",
+                rich_help_panel=PANEL_RUN,
+            ),
+        ],
+        "auto",
+    ),
+    _option(
+        "force",
+        Annotated[
+            bool, typer.Option("--force", help="Redo existing frames / overwrite other-config output.")
+        ],
+        False,
+    ),
+)
+
+
+@dataclass(frozen=True)
+class VoxelizeOptions:
+    """The shared options as given on the command line."""
+
+    out: Path
+    poses: str
+    future: int
+    stride: int
+    min_range: float
+    max_range: float
+    ego_box: str
+    frames: str | None
+    label_map: str
+    visibility: str
+    bin_occupancy: str
+    rerun: Path | None
+    jobs: int | None
+    executor: str
+    force: bool
+
+    def config(self) -> VoxelizeConfig:
+        """The voxelization config (validated)."""
+        from converters.voxelize import VoxelizeConfig
+        from occ_ingest.aggregation import ScanFilter
+        from occ_ingest.odometry import OdometryConfig
+
+        return VoxelizeConfig(
+            future=self.future,
+            stride=self.stride,
+            scan_filter=ScanFilter(
+                min_range=self.min_range, max_range=self.max_range, ego_box=parse_ego_box(self.ego_box)
+            ),
+            poses=self.poses,  # type: ignore[arg-type]  # validated by VoxelizeConfig
+            odometry=OdometryConfig(min_range=self.min_range),
+            frames=parse_frames(self.frames),
+            label_map=self.label_map,
+            visibility=self.visibility,  # type: ignore[arg-type]
+            bin_occupancy=self.bin_occupancy,  # type: ignore[arg-type]
+        )
+
+    def execution(self) -> ExecutionConfig:
+        from occ_ingest.executors import ExecutionConfig
+
+        try:
+            return ExecutionConfig(executor=self.executor, jobs=self.jobs)  # type: ignore[arg-type]
+        except ConfigError as err:
+            raise ConfigError(f"--{err}") from err
+
+
+def with_voxelize_options(command: Callable[..., int]) -> Callable[..., int]:
+    """Give ``command`` (which takes ``options: VoxelizeOptions`` and its own options) the shared
+    options as keyword options of its own, for Typer."""
+    own = [
+        p.replace(kind=inspect.Parameter.KEYWORD_ONLY)
+        for p in inspect.signature(command, eval_str=True).parameters.values()
+        if p.name != "options"
+    ]
+    shared = [p.name for p in SHARED_OPTIONS]
+
+    @functools.wraps(command)
+    def wrapper(**kwargs: Any) -> int:
+        options = VoxelizeOptions(**{name: kwargs.pop(name) for name in shared})
+        return command(options=options, **kwargs)
+
+    parameters = [*own, *SHARED_OPTIONS]
+    wrapper.__signature__ = inspect.Signature(parameters, return_annotation=int)  # type: ignore[attr-defined]
+    wrapper.__annotations__ = {p.name: p.annotation for p in parameters} | {"return": int}
+    return wrapper
+
+
+def convert_with_progress(
+    source: ScanSource, options: VoxelizeOptions, command: str, seq: str | None = None
+) -> VoxelizeResult:
+    """Voxelize ``source`` into ``options.out`` with a progress display, print the summary table,
+    pose warnings and notes (stderr; the table on stdout)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
+    from rich.table import Table
+
+    from converters.voxelize import run
+    from occ_ingest.executors import make_executor
+    from occ_ingest.vaa_stu import VaaStuLayout
+
+    config, execution = options.config(), options.execution()
+    name = seq or source.name
+    sink = VaaStuLayout.create(options.out, name, config.grid)
+    executor = make_executor(execution, n_jobs=len(source) // config.stride + 1)
+    console = Console(stderr=True)
+    started = time.perf_counter()
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=False,
+    ) as bar:
+        tasks: dict[str, TaskID] = {}
+
+        def progress(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(f"seq {name} {stage}", total=total)
+            bar.update(tasks[stage], completed=done)
+
+        def convert(recorder: Any = None) -> VoxelizeResult:
+            return run(
+                source,
+                sink,
+                config,
+                executor,
+                force=options.force,
+                progress=progress,
+                recorder=recorder,
+                command=command,
+            )
+
+        if options.rerun is None:
+            result = convert()
+        else:
+            from occ_ingest.labelmap import load_label_map
+            from occ_ingest.viewer import RerunRecorder
+
+            with RerunRecorder(
+                options.rerun, load_label_map(options.label_map), force=options.force
+            ) as recorder:
+                result = convert(recorder)
+    elapsed = time.perf_counter() - started
+    table = Table(title=f"{command}: sequence {name} -> {result.out_dir}")
+    table.add_column("item")
+    table.add_column("value", justify="right")
+    table.add_row("frames written", str(result.written))
+    table.add_row("frames kept from an earlier run", str(result.reused))
+    table.add_row("frames skipped (no labelled point)", str(len(result.skipped_unlabelled)))
+    table.add_row("anomaly voxels (all frames)", str(sum(f.anomaly for f in result.frames)))
+    table.add_row("NaN/inf points dropped", str(result.nonfinite_points))
+    if result.written:
+        table.add_row("seconds per written frame", f"{elapsed / result.written:.2f}")
+    Console().print(table)
+    for jump in result.pose_jumps:
+        console.print(
+            f"warning: implausible pose step at frame {jump.frame}: {jump.distance_m:.2f} m "
+            f"({jump.speed_mps:.1f} m/s)",
+            markup=False,
+        )
+    for note in result.notes:
+        console.print(f"note: {note}", markup=False)
+    return result

@@ -1,0 +1,46 @@
+"""``occ-ingest voxelize SOURCE --out OUT``: any LiDAR recording to VAA-STU scene-completion voxels."""
+
+from __future__ import annotations
+
+import typer
+
+from occ_ingest.commands.lidar_options import VoxelizeOptions, convert_with_progress, with_voxelize_options
+from occ_ingest.commands.source_options import (
+    LabelsOption,
+    MetaOption,
+    SeqOption,
+    SourceArgument,
+    SourceNameOption,
+    TopicOption,
+    open_cli_source,
+)
+
+
+@with_voxelize_options
+def voxelize(
+    options: VoxelizeOptions,
+    source: SourceArgument,
+    seq: SeqOption = None,
+    source_name: SourceNameOption = None,
+    topic: TopicOption = None,
+    meta: MetaOption = None,
+    labels: LabelsOption = None,
+) -> int:
+    """Voxelize a LiDAR recording into VAA-STU / SemanticKITTI scene-completion voxels.
+
+    The same pipeline and defaults as `occ-ingest stu` (the reference release config) for any
+    source: aggregates each output scan with its future scans (the recording's poses or kiss-icp),
+    votes the majority raw label per voxel, traces .occluded/.invalid from the sensor origins and
+    writes OUT/<seq>/voxels, OUT/labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt and
+    manifest.json. Reruns resume; --jobs / --executor choose where frames are computed (the bytes
+    written do not depend on it).
+    """
+    options.config(), options.execution()  # bad options fail before the source is read
+    opened = open_cli_source(source, seq, source_name, topic, meta, labels)
+    convert_with_progress(opened, options, "occ-ingest voxelize", seq=seq)
+    return 0
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``voxelize`` to the app."""
+    app.command("voxelize")(voxelize)
