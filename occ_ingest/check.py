@@ -19,6 +19,7 @@ from occ_ingest.formats.poses import read_poses
 from occ_ingest.formats.scan import LABEL_RECORD_BYTES, SCAN_RECORD_BYTES
 from occ_ingest.formats.times import read_times
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
+from occ_ingest.vaa_stu import VaaStuLayout
 
 FRAME_NAME = re.compile(r"^\d{6}$")
 SEQUENCE_MARKERS = ("velodyne", "voxels", "image_2", "labels", "calib.txt", "image")
@@ -104,7 +105,7 @@ def _check_scans(seq: Path, report: SequenceReport) -> dict[int, Path]:
 
 def _check_voxels(seq: Path, report: SequenceReport, grid: VoxelGridSpec) -> list[int]:
     """Check voxel file sizes and sets; return the frame numbers found (a stride may skip scans)."""
-    folder = seq / "voxels"
+    folder = VaaStuLayout(seq, None, grid).voxels_dir
     expected_size = {s: voxels.bit_file_bytes(grid) for s in voxels.BIT_SUFFIXES}
     expected_size[voxels.LABEL_SUFFIX] = voxels.label_file_bytes(grid)
     by_suffix = {s: _frame_files(folder, s, report) for s in voxels.VOXEL_SUFFIXES}

@@ -66,7 +66,7 @@ class VaaStuLayout:
             candidates.insert(0, root)
         for seq_dir in candidates:
             if (seq_dir / "voxels").is_dir():
-                return cls(seq_dir, _labels_dir_of(seq_dir, seq), grid)
+                return cls(seq_dir, labels_dir_of(seq_dir, seq), grid)
         labels = root / "labels" / seq
         return cls(root / seq, labels, grid) if labels.is_dir() else None
 
@@ -129,6 +129,16 @@ class VaaStuLayout:
         """Frames listed the OccOoD way: by ``voxels/*.label`` (written last)."""
         return sorted(int(p.stem) for p in self.voxels_dir.glob("*.label") if p.stem.isdigit())
 
+    def voxel_frames(self) -> list[int]:
+        """Frames with any voxel file (the SemanticKITTI test split ships only ``.bin``)."""
+        found = set()
+        for suffix in VOXEL_FILES:
+            for path in self.voxels_dir.glob(f"*{suffix}"):
+                stem = path.name.removesuffix(suffix)
+                if len(stem) == 6 and stem.isdigit():
+                    found.add(int(stem))
+        return sorted(found)
+
     def target_frames(self) -> dict[int, Path]:
         """``labels/<seq>/NNNNNN_1_1.npy`` files by frame number."""
         if self.labels_dir is None or not self.labels_dir.is_dir():
@@ -183,7 +193,7 @@ class VaaStuLayout:
         return False
 
 
-def _labels_dir_of(seq_dir: Path, seq: str) -> Path | None:
+def labels_dir_of(seq_dir: Path, seq: str) -> Path | None:
     """``labels/<seq>`` beside the sequence folder or beside its ``sequences/`` parent."""
     for root in (seq_dir.parent, seq_dir.parent.parent):
         if (root / "labels" / seq).is_dir():

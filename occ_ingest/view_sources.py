@@ -29,14 +29,13 @@ from occ_ingest.errors import ConfigError, InputError
 from occ_ingest.formats.poses import read_poses
 from occ_ingest.formats.scan import read_labels, read_scan
 from occ_ingest.formats.times import read_times
-from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
 from occ_ingest.frame_range import parse_frame_range
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import BUILTIN_MAPS, IGNORE_LABEL, LabelMap, load_label_map
 from occ_ingest.manifest import read_manifest
+from occ_ingest.vaa_stu import VaaStuLayout, labels_dir_of
 from occ_ingest.view_geometry import lidar_poses_from_kitti
 
-LAYOUTS = ("vaa-stu", "raw", "stereo")
 FRAME_STEM = re.compile(r"^\d{6}$")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 STU_CAMERA = "port_a_cam_0"
@@ -133,7 +132,7 @@ def _stems(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
     return out
 
 
-def _sequence_layout(folder: Path) -> str | None:
+def _sequenceVaaStuLayout(folder: Path) -> str | None:
     if (folder / "voxels").is_dir():
         return "vaa-stu"
     if (folder / "image_2").is_dir():
@@ -151,7 +150,7 @@ def find_sequences(path: Path) -> list[tuple[str, str, Path]]:
         raise InputError(f"{path}: no such file or folder")
     if not path.is_dir():
         raise InputError(f"{path}: expected a dataset or sequence folder")
-    own = _sequence_layout(path)
+    own = _sequenceVaaStuLayout(path)
     if own is not None:
         return [(own, path.name, path)]
     found = []
@@ -161,7 +160,7 @@ def find_sequences(path: Path) -> list[tuple[str, str, Path]]:
         for child in sorted(parent.iterdir()):
             if not child.is_dir() or child.name in NOT_SEQUENCES or child.name.startswith("sequences"):
                 continue
-            layout = _sequence_layout(child)
+            layout = _sequenceVaaStuLayout(child)
             if layout is not None:
                 found.append((layout, child.name, child))
     return found
@@ -243,14 +242,10 @@ def open_source(
     labels_dir = image_dir = right_dir = depth_dir = lidar_dir = None
     camera = None
     if layout == "vaa-stu":
-        available = set()
-        for suffix in (".label", ".bin", ".invalid", ".occluded"):
-            available |= set(_stems(seq_dir / "voxels", (suffix,)))
-        for root in (seq_dir.parent, seq_dir.parent.parent):
-            if (root / "labels" / seq_name).is_dir():
-                labels_dir = root / "labels" / seq_name
-                break
-        image_dir = _first_image_dir(seq_dir / "image" / STU_CAMERA, seq_dir / "image_2")
+        written = VaaStuLayout(seq_dir, labels_dir_of(seq_dir, seq_name), grid)
+        available = set(written.voxel_frames())
+        labels_dir = written.labels_dir
+        image_dir = _first_image_dir(written.image_dir, seq_dir / "image_2")
     elif layout == "raw":
         available = set(_stems(seq_dir / "velodyne", (".bin",)))
         image_dir = _first_image_dir(seq_dir / STU_CAMERA, seq_dir / "image_2")
@@ -326,29 +321,26 @@ def _row(array: NDArray[np.float64] | None, index: int) -> NDArray[np.float64] |
 
 
 def _read_voxels(source: ViewSource, index: int) -> dict[str, object]:
-    stem = source.seq_dir / "voxels" / f"{index:06d}"
-    grid = source.grid
+    layout = VaaStuLayout(source.seq_dir, source.labels_dir, source.grid)
     out: dict[str, object] = {}
-    label_path = stem.with_suffix(".label")
-    npy = source.labels_dir / f"{index:06d}_1_1.npy" if source.labels_dir is not None else None
+    label_path = layout.voxel_path(index, ".label")
+    npy = layout.target_path(index)
     if label_path.is_file():
-        out["voxel_labels"] = read_voxel_labels(label_path, grid)
+        out["voxel_labels"] = layout.read_labels(index)
     elif npy is not None and npy.is_file():
         classes = np.load(npy, allow_pickle=False)
-        if classes.shape != grid.dims:
-            raise InputError(f"{npy}: shape {classes.shape}, expected {grid.dims}")
-        out["voxel_labels"] = classes.astype(np.uint16)
+        if classes.shape != layout.grid.dims:
+            raise InputError(f"{npy}: shape {classes.shape}, expected {layout.grid.dims}")
         out["labels_are_classes"] = True
         # The 1_1 target merges ignored and invalid as 255; show them as the invalid entity.
         out["invalid"] = classes == IGNORE_LABEL
         out["voxel_labels"] = np.where(classes == IGNORE_LABEL, 0, classes).astype(np.uint16)
-    elif stem.with_suffix(".bin").is_file():
-        out["voxel_labels"] = read_voxel_bits(stem.with_suffix(".bin"), grid).astype(np.uint16)
+    elif layout.voxel_path(index, ".bin").is_file():
+        out["voxel_labels"] = layout.read_bits(index, ".bin").astype(np.uint16)
         out["labels_are_classes"] = True
     for name in ("invalid", "occluded"):
-        path = stem.with_suffix(f".{name}")
-        if path.is_file():
-            out[name] = read_voxel_bits(path, grid)
+        if layout.voxel_path(index, f".{name}").is_file():
+            out[name] = layout.read_bits(index, f".{name}")
     return out
 
 

@@ -1,8 +1,10 @@
 """``occ-ingest eval``: score anomaly and completion predictions against a VAA-STU dataset.
 
-Ground truth: ``GT/labels/<seq>/NNNNNN_1_1.npy`` (completion classes, 255 ignored) and
-``GT/<seq>/voxels/NNNNNN.invalid``. Predictions: ``PRED/<seq>/NNNNNN.npz|.npy``
-(``converters.predictions``). Metrics: ``occ_ingest.metrics``; definitions in the README.
+Ground truth (``occ_ingest.vaa_stu``): ``GT/labels/<seq>/NNNNNN_1_1.npy`` (completion classes,
+255 ignored) and ``GT/<seq>/voxels/NNNNNN.invalid``, or a SemanticKITTI dataset's
+``GT/sequences/<seq>/voxels/NNNNNN.{label,invalid}`` (raw ids through ``--label-map``).
+Predictions: ``PRED/<seq>/NNNNNN.npz|.npy`` (``converters.predictions``). Metrics:
+``occ_ingest.metrics``; definitions in the README.
 """
 
 from __future__ import annotations
@@ -10,7 +12,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,8 +23,9 @@ from numpy.typing import NDArray
 
 from occ_ingest.errors import ConfigError, FormatError, InputError, OutputExistsError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
+from occ_ingest.labelmap import LabelMap
+from occ_ingest.vaa_stu import VaaStuLayout
 
-_GT_NAME = re.compile(r"^(\d{6})_1_1\.npy$")
 DIGEST_KEY = "occ-ingest-config-digest"
 
 OOD_DEFINITION = (
@@ -116,17 +118,23 @@ class FramePair:
     prediction: Path
 
 
-def _gt_frames(gt: Path, seq: str) -> dict[int, Path]:
-    folder = gt / "labels" / seq
-    if not folder.is_dir():
-        raise InputError(f"{folder}: ground-truth labels folder not found (expected labels/<seq>/)")
-    frames = {}
-    for path in folder.iterdir():
-        match = _GT_NAME.match(path.name)
-        if match:
-            frames[int(match.group(1))] = path
+def _gt_layout(gt: Path, seq: str) -> VaaStuLayout:
+    layout = VaaStuLayout.find(gt, seq)
+    if layout is None:
+        raise InputError(
+            f"{gt / 'labels' / seq}: ground-truth labels folder not found (expected labels/<seq>/, "
+            "or sequences/<seq>/voxels of a SemanticKITTI dataset)"
+        )
+    return layout
+
+
+def _gt_frames(layout: VaaStuLayout) -> dict[int, Path]:
+    """GT frames: the ``*_1_1.npy`` targets, else (a SemanticKITTI dataset) the ``.label`` voxels."""
+    frames = layout.target_frames()
     if not frames:
-        raise InputError(f"{folder}: no NNNNNN_1_1.npy ground-truth frames")
+        frames = {frame: layout.voxel_path(frame, ".label") for frame in layout.frames()}
+    if not frames:
+        raise InputError(f"{layout.labels_dir or layout.voxels_dir}: no NNNNNN_1_1.npy ground-truth frames")
     return frames
 
 
@@ -134,14 +142,15 @@ def pair_frames(config: EvalConfig) -> list[FramePair]:
     """Match GT frames with prediction files; missing or extra predictions are errors."""
     from converters.predictions import list_prediction_frames
 
-    labels_root = config.gt / "labels"
-    if not labels_root.is_dir():
-        raise InputError(f"{labels_root}: not found; --gt must be a dataset written by occ-ingest stu")
+    found = VaaStuLayout.sequences(config.gt) if config.gt.is_dir() else []
+    if not found and not config.sequences:
+        raise InputError(
+            f"{config.gt / 'labels'}: not found; --gt must be a dataset written by occ-ingest stu "
+            "(or a SemanticKITTI dataset with sequences/<seq>/voxels)"
+        )
     if not config.pred.is_dir():
         raise InputError(f"{config.pred}: prediction folder not found")
-    sequences = list(config.sequences) or sorted(p.name for p in labels_root.iterdir() if p.is_dir())
-    if not sequences:
-        raise InputError(f"{labels_root}: no sequences")
+    sequences = list(config.sequences) or found
     if not config.sequences:
         extra_seq = sorted(
             p.name for p in config.pred.iterdir() if p.is_dir() and p.name not in set(sequences)
@@ -153,7 +162,8 @@ def pair_frames(config: EvalConfig) -> list[FramePair]:
             )
     pairs = []
     for seq in sequences:
-        gt_frames = _gt_frames(config.gt, seq)
+        layout = _gt_layout(config.gt, seq)
+        gt_frames = _gt_frames(layout)
         pred_folder = config.pred / seq
         if not pred_folder.is_dir():
             raise InputError(f"{pred_folder}: missing predictions for sequence {seq}")
@@ -170,7 +180,7 @@ def pair_frames(config: EvalConfig) -> list[FramePair]:
                 f"{pred_frames[extra[0]]}: extra prediction, frame {extra[0]:06d} has no ground truth"
             )
         for frame in sorted(gt_frames):
-            invalid = config.gt / seq / "voxels" / f"{frame:06d}.invalid"
+            invalid = layout.voxel_path(frame, ".invalid")
             if not invalid.is_file():
                 raise InputError(f"{invalid}: missing ground-truth .invalid for frame {frame:06d}")
             pairs.append(FramePair(seq, frame, gt_frames[frame], invalid, pred_frames[frame]))
@@ -191,6 +201,20 @@ def read_gt_labels(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDA
     if not np.array_equal(labels, array):
         raise FormatError(f"{path}: values must be whole class ids in 0..255")
     return labels
+
+
+def read_gt(
+    pair: FramePair, label_map: LabelMap, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID
+) -> NDArray[np.uint8]:
+    """A frame's (X, Y, Z) completion classes: its ``*_1_1.npy``, or its raw ``.label`` voxels
+    through the label map's completion remap with ``.invalid`` as 255 (what ``stu`` writes as 1_1)."""
+    if pair.labels.suffix == ".npy":
+        return read_gt_labels(pair.labels, grid)
+    from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
+    from occ_ingest.labelmap import remap_completion
+
+    raw = read_voxel_labels(pair.labels, grid)
+    return remap_completion(raw, read_voxel_bits(pair.invalid, grid), label_map).astype(np.uint8)
 
 
 def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
@@ -222,7 +246,7 @@ def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = N
     with_semantics: bool | None = None
     n_ignored = 0
     for i, pair in enumerate(pairs):
-        labels = read_gt_labels(pair.labels)
+        labels = read_gt(pair, label_map)
         invalid = read_voxel_bits(pair.invalid)
         pred = read_prediction(pair.prediction)
         if config.from_logits:
