@@ -237,12 +237,11 @@ def open_sequence(root: Path, name: str, camera_config: Path | None = None) -> F
 
 
 def open_folder(path: Path, options: SourceOptions) -> FolderSource:
-    """Registry opener: ``path`` is a dataset root (with ``options.sequence``) or a sequence folder.
-
-    A root holding exactly one sequence needs no ``sequence``; a folder with ``velodyne/`` is that
-    sequence itself (its parent is the root)."""
+    """Registry opener: ``path`` is a sequence folder (with ``velodyne/``; ``options.sequence`` then
+    only names the output) or a dataset root (``options.sequence`` chooses; a root holding exactly
+    one sequence needs none)."""
     path = Path(path)
-    if options.sequence is None and (path / "velodyne").is_dir():
+    if (path / "velodyne").is_dir():
         return open_sequence(path.parent, path.name)
     if options.sequence is None:
         if not path.is_dir():

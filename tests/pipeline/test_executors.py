@@ -1,0 +1,77 @@
+"""Executors yield results in job order whatever order they finish in, bound the jobs in flight,
+and pass a job's error to the caller."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from occ_ingest.errors import ConfigError, InputError
+from occ_ingest.executors import (
+    ExecutionConfig,
+    InlineExecutor,
+    ProcessExecutor,
+    ThreadExecutor,
+    make_executor,
+)
+
+
+def slow_square(job: int) -> int:
+    time.sleep(0.02 * (5 - job % 5))  # early jobs finish last
+    return job * job
+
+
+def fail_on_three(job: int) -> int:
+    if job == 3:
+        raise InputError(f"job {job}: bad input")
+    return job
+
+
+@pytest.mark.parametrize(
+    "executor",
+    [InlineExecutor(), ThreadExecutor(3), ProcessExecutor(2)],
+    ids=["inline", "threads", "processes"],
+)
+def test_results_come_back_in_job_order(executor) -> None:  # type: ignore[no-untyped-def]
+    assert list(executor.map_ordered(slow_square, range(10))) == [j * j for j in range(10)]
+
+
+@pytest.mark.parametrize("executor", [ThreadExecutor(2), ProcessExecutor(2)], ids=["threads", "processes"])
+def test_a_jobs_error_reaches_the_caller(executor) -> None:  # type: ignore[no-untyped-def]
+    results = executor.map_ordered(fail_on_three, range(6))
+    assert [next(results) for _ in range(3)] == [0, 1, 2]
+    with pytest.raises(InputError, match="job 3: bad input"):
+        next(results)
+
+
+def test_threads_keep_at_most_twice_the_workers_in_flight() -> None:
+    started: list[int] = []
+    lock = threading.Lock()
+    consumed = 0
+
+    def record(job: int) -> int:
+        with lock:
+            started.append(job)
+        return job
+
+    results = ThreadExecutor(2).map_ordered(record, range(20))
+    for value in results:
+        consumed += 1
+        time.sleep(0.005)
+        with lock:
+            assert len(started) <= consumed + 4, (value, started)
+    assert consumed == 20
+
+
+def test_make_executor_follows_the_config() -> None:
+    assert make_executor(ExecutionConfig(executor="inline")).name == "inline"
+    assert make_executor(ExecutionConfig(jobs=1)).name == "inline"  # auto with one worker
+    threads = make_executor(ExecutionConfig(executor="threads", jobs=3), n_jobs=2)
+    assert (threads.name, threads.workers) == ("threads", 2)  # no idle workers
+    assert make_executor(ExecutionConfig(executor="processes", jobs=2)).name == "processes"
+    with pytest.raises(ConfigError, match="executor must be one of"):
+        ExecutionConfig(executor="cluster")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="jobs must be >= 1"):
+        ExecutionConfig(jobs=0)
