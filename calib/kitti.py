@@ -123,7 +123,6 @@ def write_calib(path: Path, calib: KittiCalib) -> None:
 # --------------------------------------------------------------------------------------------------
 # KITTI raw: calib_cam_to_cam.txt and calib_velo_to_cam.txt (raw devkit)
 
-RAW_CAMERA_KEYS = ("S", "K", "D", "R", "T", "S_rect", "R_rect", "P_rect")
 _RAW_SHAPES = {"S": (2,), "K": (3, 3), "D": (5,), "R": (3, 3), "T": (3,), "S_rect": (2,), "R_rect": (3, 3)}
 _RAW_SHAPES["P_rect"] = (3, 4)
 

@@ -38,8 +38,6 @@ from occ_ingest.formats.times import write_times
 from occ_ingest.imagecodec import encode_png
 from occ_ingest.manifest import config_digest, read_manifest, write_manifest
 
-DEPTH_MAX_M = 65.535  # uint16 millimetres
-
 
 def sequence_dir(root: Path, seq: str) -> Path:
     """``DIR/sequences/<seq>``."""

@@ -27,7 +27,6 @@ from occ_ingest import atomic
 from occ_ingest.errors import FormatError, InputError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 
-PREDICTION_SUFFIXES = (".npz", ".npy")
 NPZ_KEYS = ("anomaly_score", "semantics", "logits")
 _FRAME_NAME = re.compile(r"^(\d{6})\.(npz|npy)$")
 

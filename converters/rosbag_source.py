@@ -187,7 +187,6 @@ _ZED_PAIRS = (
     ("left_raw/image_raw_gray", "right_raw/image_raw_gray"),
     ("left/gray/raw/image", "right/gray/raw/image"),
 )
-_ZED_DEPTH = ("depth/depth_registered",)
 
 
 def _swap_side(topic: str) -> str | None:
@@ -261,17 +260,6 @@ def find_stereo_topics(
         depth=depth,
         odometry=odometry[0] if len(odometry) == 1 else None,
     )
-
-
-def zed_depth_topic(left_topic: str, topics: Sequence[TopicSummary]) -> str | None:
-    """The ZED depth topic in the namespace of ``left_topic`` (``.../zed_node/depth/depth_registered``)."""
-    names = {t.topic for t in topics if t.msgtype in IMAGE_TYPES}
-    namespace = left_topic.split("/left", 1)[0]
-    for suffix in _ZED_DEPTH:
-        for candidate in (f"{namespace}/{suffix}", f"{namespace}/{suffix}/compressedDepth"):
-            if candidate in names:
-                return candidate
-    return None
 
 
 def _candidate_pairs(images: set[str]) -> list[tuple[str, str]]:

@@ -7,6 +7,7 @@ line on stderr) and chooses the exit code 1. ``--debug`` shows the traceback ins
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from typing import Annotated
 
@@ -15,6 +16,11 @@ from rich.console import Console
 
 from occ_ingest import __version__
 from occ_ingest.errors import OccIngestError
+
+# The application chooses numba's threading layer (a library import must not): numba would try TBB
+# first and warn that the TBB bundled with other wheels is too old; OpenMP is thread-safe and always
+# present with the compiler runtime numba ships against. Set before any command imports numba.
+os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
 # Each module defines ``register(app)``; a command is listed here once it works end to end.
 COMMAND_MODULES = (

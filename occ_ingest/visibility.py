@@ -34,7 +34,8 @@ from occ_ingest.grid import VoxelGridSpec
 
 VisibilityMode = Literal["reference", "exact"]
 VISIBILITY_MODES = ("reference", "exact")
-_UNKNOWN, _FREE, _HIDDEN = 0, 1, 2
+# A walk's result: not walked yet, reached the origin (free), stopped by an occupied voxel.
+_UNKNOWN, _FREE, _BLOCKED = 0, 1, 2
 
 
 @cache
@@ -219,7 +220,7 @@ def _pass(
             result = results[np.uint64(stamp[here] - first_walk)]
         if result == _UNKNOWN:
             # The walk, written out here: as a function of its own it ran ~5 % slower.
-            result = _HIDDEN
+            result = _BLOCKED
             if not cells[here] & _OCCUPIED:
                 x, y, z = _voxel(here, nby, nbz)
                 tdx, tdy, tdz = tdx_of[x], tdy_of[y], tdz_of[z]
@@ -239,21 +240,21 @@ def _pass(
                         at += uwx if (at & _INNER_X) == umx else uix
                         cell = cells[at]
                         if cell & ends:
-                            result = _FREE if cell & stop else _HIDDEN
+                            result = _FREE if cell & stop else _BLOCKED
                             break
                     elif ty < tz:
                         ty += tdy
                         at += uwy if (at & _INNER_Y) == umy else uiy
                         cell = cells[at]
                         if cell & ends:
-                            result = _FREE if cell & stop else _HIDDEN
+                            result = _FREE if cell & stop else _BLOCKED
                             break
                     else:
                         tz += tdz
                         at += uwz if (at & _INNER_Z) == umz else uiz
                         cell = cells[at]
                         if cell & ends:
-                            result = _FREE if cell & stop else _HIDDEN
+                            result = _FREE if cell & stop else _BLOCKED
                             break
             results[walk - first_walk] = result
             walk += 1

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# As the CLI does (occ_ingest/cli.py), before anything imports numba: OpenMP, not the too-old TBB.
+os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURES = REPO.parent / "shared" / "fixtures"
