@@ -8,7 +8,16 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from occ_ingest.commands.stereo_options import AlphaOption, ForceOption, OutOption, RerunOption, SeqOption
+from occ_ingest.commands.lidar_options import JobsOption
+from occ_ingest.commands.stereo_options import (
+    AlphaOption,
+    ForceOption,
+    OutOption,
+    RerunOption,
+    SeqOption,
+    WorkersOption,
+    stereo_workers,
+)
 
 
 def bag2kitti(
@@ -56,7 +65,8 @@ def bag2kitti(
             help="Fixed TF frame for poses.txt from TF (default: an Odometry topic, else odom, else map)."
         ),
     ] = None,
-    workers: Annotated[int, typer.Option(help="Worker threads for decode/rectify/encode (0: inline).")] = 2,
+    jobs: JobsOption = None,
+    workers: WorkersOption = None,
     rerun: RerunOption = None,
     force: ForceOption = False,
 ) -> int:
@@ -93,7 +103,7 @@ def bag2kitti(
         lidar_frame=lidar_frame,
         lidar_name=lidar_name,
         max_depth_m=max_depth,
-        workers=workers,
+        workers=stereo_workers(jobs, workers),
         pose_frame=pose_frame,
     )
     console = Console(stderr=True, soft_wrap=True)

@@ -23,3 +23,22 @@ RerunOption = Annotated[
     ),
 ]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing different output.")]
+WorkersOption = Annotated[
+    int | None, typer.Option("--workers", hidden=True, help="Deprecated: read as --jobs max(WORKERS, 1).")
+]
+
+
+def stereo_workers(jobs: int | None, workers: int | None) -> int:
+    """Worker threads of the stereo frame pipeline for ``--jobs N`` (the LiDAR commands' meaning: N
+    frames at once, 1 = in the calling thread; default one per core, at most 8). The deprecated
+    ``--workers W`` counted threads beside the calling one (0 = inline): it is read as ``--jobs
+    max(W, 1)``."""
+    from occ_ingest.errors import ConfigError
+    from occ_ingest.executors import MAX_AUTO_WORKERS, available_cores
+
+    if jobs is None and workers is not None:
+        jobs = max(workers, 1)
+    if jobs is not None and jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    n = jobs if jobs is not None else min(available_cores(), MAX_AUTO_WORKERS)
+    return 0 if n == 1 else n

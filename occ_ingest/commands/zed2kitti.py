@@ -8,7 +8,16 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from occ_ingest.commands.stereo_options import AlphaOption, ForceOption, OutOption, RerunOption, SeqOption
+from occ_ingest.commands.lidar_options import JobsOption
+from occ_ingest.commands.stereo_options import (
+    AlphaOption,
+    ForceOption,
+    OutOption,
+    RerunOption,
+    SeqOption,
+    WorkersOption,
+    stereo_workers,
+)
 
 
 def zed2kitti(
@@ -35,7 +44,8 @@ def zed2kitti(
     ] = "none",
     alpha: AlphaOption = 0.0,
     lidar_name: Annotated[str, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar.")] = "sgbm",
-    workers: Annotated[int, typer.Option(help="Worker threads for rectify/encode (0: inline).")] = 2,
+    jobs: JobsOption = None,
+    workers: WorkersOption = None,
     rerun: RerunOption = None,
     force: ForceOption = False,
 ) -> int:
@@ -63,7 +73,7 @@ def zed2kitti(
         depth=depth,
         alpha=alpha,
         lidar_name=lidar_name,
-        workers=workers,
+        workers=stereo_workers(jobs, workers),
     )
     console = Console(stderr=True, soft_wrap=True)
     with (
