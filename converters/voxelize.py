@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,27 +44,13 @@ from occ_ingest.scan_source import HasCalib, HasCamera, HasPoses, HasTimes, Name
 from occ_ingest.vaa_stu import FrameGrids, VaaStuLayout
 from occ_ingest.visibility import VISIBILITY_MODES, VisibilityMode, occluded_and_invalid
 
+if TYPE_CHECKING:
+    from occ_ingest.viewer import RerunRecorder
+
 ANOMALY_RAW_ID = 2
 PoseSource = Literal["auto", "kiss-icp", "file"]
 BinOccupancy = Literal["label", "any"]
 ProgressCallback = Callable[[str, int, int], None]
-
-
-class FrameRecorder(Protocol):
-    """Logs each written frame while converting (``occ_ingest.viewer.RerunRecorder``)."""
-
-    def log_voxel_frame(
-        self,
-        frame_index: int,
-        voxel_labels: NDArray[np.integer],
-        invalid: NDArray[np.bool_] | None,
-        occluded: NDArray[np.bool_] | None,
-        T_world_lidar: NDArray[np.floating] | None,
-        image: bytes | None = None,
-        calib: KittiCalib | None = None,
-        *,
-        time_s: float | None = None,
-    ) -> object: ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -321,7 +307,8 @@ class ScanWindow:
 
     @contextlib.contextmanager
     def hold(self, frame: int) -> Iterator[None]:
-        """Keep the scans from ``frame`` on while the frame is computed."""
+        """Keep the scans from ``frame`` on while the frame fetches its window (it then holds its
+        own references to them while it is computed)."""
         with self._lock:
             self._active.append(frame)
             self._highest_started = max(self._highest_started, frame)
@@ -488,7 +475,7 @@ def run(
     *,
     force: bool = False,
     progress: ProgressCallback | None = None,
-    recorder: FrameRecorder | None = None,
+    recorder: RerunRecorder | None = None,
     command: str = "occ-ingest stu",
 ) -> VoxelizeResult:
     """Voxelize ``source`` into ``sink``.
@@ -638,7 +625,7 @@ def convert_sequence(
     *,
     force: bool = False,
     progress: ProgressCallback | None = None,
-    recorder: FrameRecorder | None = None,
+    recorder: RerunRecorder | None = None,
 ) -> VoxelizeResult:
     """:func:`run` into ``out_root/<source.name>`` and ``out_root/labels/<source.name>``
     (``executor`` None: the default of ``occ_ingest.executors.make_executor``)."""

@@ -75,3 +75,14 @@ def test_make_executor_follows_the_config() -> None:
         ExecutionConfig(executor="cluster")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="jobs must be >= 1"):
         ExecutionConfig(jobs=0)
+
+
+def test_stereo_jobs_and_the_deprecated_workers_option() -> None:
+    from occ_ingest.commands.stereo_options import stereo_workers
+
+    assert stereo_workers(1, None) == 0  # one job: inline, as --workers 0 was
+    assert stereo_workers(3, None) == 3
+    assert stereo_workers(None, 0) == 0 and stereo_workers(None, 2) == 2  # --workers W = --jobs max(W, 1)
+    assert stereo_workers(2, 0) == 2  # --jobs wins
+    with pytest.raises(ConfigError, match="--jobs must be >= 1"):
+        stereo_workers(0, None)
