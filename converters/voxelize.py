@@ -57,6 +57,8 @@ ProgressCallback = Callable[[str, int, int], None]
 class VoxelizeConfig:
     """Resolved voxelization options (defaults: the reference release config; ``occ-ingest stu``).
 
+    A :class:`ConfigError` names the field first (``stride must be ...``); the CLI names its option.
+
     Attributes:
         future: scans after the current one aggregated into each frame (reference: 70).
         stride: an output frame every ``stride`` scans (reference: 5).
@@ -88,19 +90,19 @@ class VoxelizeConfig:
 
     def __post_init__(self) -> None:
         if self.future < 0:
-            raise ConfigError(f"--future must be >= 0, got {self.future}")
+            raise ConfigError(f"future must be >= 0, got {self.future}")
         if self.stride < 1:
-            raise ConfigError(f"--stride must be >= 1, got {self.stride}")
+            raise ConfigError(f"stride must be >= 1, got {self.stride}")
         if self.poses not in ("auto", "kiss-icp", "file"):
-            raise ConfigError(f"--poses must be kiss-icp or file, got {self.poses!r}")
+            raise ConfigError(f"poses must be kiss-icp or file, got {self.poses!r}")
         if self.visibility not in VISIBILITY_MODES:
-            raise ConfigError(f"--visibility must be one of {', '.join(VISIBILITY_MODES)}")
+            raise ConfigError(f"visibility must be one of {', '.join(VISIBILITY_MODES)}")
         if self.bin_occupancy not in ("label", "any"):
-            raise ConfigError(f"--bin-occupancy must be label or any, got {self.bin_occupancy!r}")
+            raise ConfigError(f"bin_occupancy must be label or any, got {self.bin_occupancy!r}")
         if self.frames is not None:
             start, end = self.frames
             if start < 0 or (end is not None and end <= start):
-                raise ConfigError(f"--frames must be START:END with 0 <= START < END, got {self.frames}")
+                raise ConfigError(f"frames must be START:END with 0 <= START < END, got {self.frames}")
 
 
 @dataclass(frozen=True)
@@ -180,7 +182,7 @@ def plan(source: ScanSource, config: VoxelizeConfig, kept: Collection[int] = ())
     if not frames:
         first, last = config.frames or (0, None)
         raise ConfigError(
-            f"--frames {first}:{'' if last is None else last} selects no output frame of {n_scans} scans "
+            f"frames {first}:{'' if last is None else last} selects no output frame of {n_scans} scans "
             f"(stride {config.stride})"
         )
     return [FrameJob(f, window_of(f, n_scans, config.future), f in kept) for f in frames]

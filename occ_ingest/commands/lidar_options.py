@@ -6,10 +6,12 @@ one :class:`VoxelizeOptions` instead. ``JobsOption`` is also the ``--jobs`` of t
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import functools
 import inspect
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -211,6 +213,10 @@ class VoxelizeOptions:
 
     def config(self) -> VoxelizeConfig:
         """The voxelization config (validated)."""
+        with option_names():
+            return self._config()
+
+    def _config(self) -> VoxelizeConfig:
         from converters.voxelize import VoxelizeConfig
         from occ_ingest.aggregation import ScanFilter
         from occ_ingest.odometry import OdometryConfig
@@ -230,12 +236,26 @@ class VoxelizeOptions:
         )
 
     def execution(self) -> ExecutionConfig:
+        """Where frames are computed (validated)."""
         from occ_ingest.executors import ExecutionConfig
 
-        try:
+        with option_names():
             return ExecutionConfig(executor=self.executor, jobs=self.jobs)  # type: ignore[arg-type]
-        except ConfigError as err:
-            raise ConfigError(f"--{err}") from err
+
+
+@contextlib.contextmanager
+def option_names() -> Iterator[None]:
+    """Name the option in a config error: the library's message starts with the field
+    (``bin_occupancy must be ...``), the user reads ``--bin-occupancy must be ...``."""
+    from converters.voxelize import VoxelizeConfig
+
+    try:
+        yield
+    except ConfigError as err:
+        field, _, rest = str(err).partition(" ")
+        if field in {f.name for f in dataclasses.fields(VoxelizeConfig)} | {"executor", "jobs"}:
+            raise ConfigError(f"--{field.replace('_', '-')} {rest}") from err
+        raise
 
 
 def with_voxelize_options(command: Callable[..., int]) -> Callable[..., int]:
@@ -294,16 +314,17 @@ def convert_with_progress(
             bar.update(tasks[stage], completed=done)
 
         def convert(recorder: Any = None) -> VoxelizeResult:
-            return run(
-                source,
-                sink,
-                config,
-                executor,
-                force=options.force,
-                progress=progress,
-                recorder=recorder,
-                command=command,
-            )
+            with option_names():  # plan's "frames ... selects no output frame"
+                return run(
+                    source,
+                    sink,
+                    config,
+                    executor,
+                    force=options.force,
+                    progress=progress,
+                    recorder=recorder,
+                    command=command,
+                )
 
         if options.rerun is None:
             result = convert()
