@@ -78,6 +78,7 @@ class BagSource:
     def __init__(self, paths: Sequence[Path]) -> None:
         self.paths = _expand_paths(paths)
         self._reader: Any = None
+        self._msgtypes: dict[str, str] = {}
         self.label = ", ".join(str(p) for p in self.paths)
 
     def __enter__(self) -> BagSource:
@@ -98,6 +99,7 @@ class BagSource:
                 "repaired first (ROS 1: rosbag reindex; ROS 2: ros2 bag reindex)"
             ) from err
         self._reader = reader
+        self._msgtypes = {c.topic: c.msgtype for c in reader.connections}
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -141,16 +143,39 @@ class BagSource:
         Raises:
             FormatError: the bag is corrupt or truncated part-way.
         """
+        for topic, timestamp, raw in self.raw_messages(topics):
+            yield topic, timestamp, self.deserialize(raw, topic)
+
+    def raw_messages(
+        self, topics: Sequence[str], start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[tuple[str, int, bytes]]:
+        """Stream ``(topic, bag_time_ns, serialized message)`` with ``start_ns <= bag time < stop_ns``.
+
+        The bytes are ROS 1 serialization or CDR (ROS 2), as :attr:`is_ros1` says.
+
+        Raises:
+            FormatError: the bag is corrupt or truncated part-way.
+        """
         from rosbags.highlevel import AnyReaderError
 
         wanted = set(topics)
         connections = [c for c in self.reader.connections if c.topic in wanted]
         try:
-            for connection, timestamp, raw in self.reader.messages(connections=connections):
-                yield connection.topic, int(timestamp), self.reader.deserialize(raw, connection.msgtype)
+            for connection, timestamp, raw in self.reader.messages(
+                connections=connections, start=start_ns, stop=stop_ns
+            ):
+                yield connection.topic, int(timestamp), raw
         except (AnyReaderError, OSError, ValueError, KeyError, IndexError, AssertionError) as err:
             detail = " ".join(str(err).split()) or type(err).__name__
             raise FormatError(f"{self.label}: bag is corrupt or truncated while reading ({detail})") from err
+
+    def deserialize(self, raw: bytes, topic: str) -> Any:
+        """The message object of one serialized message of ``topic``."""
+        try:
+            return self.reader.deserialize(raw, self._msgtypes[topic])
+        except (ValueError, KeyError, IndexError, AssertionError) as err:
+            detail = " ".join(str(err).split()) or type(err).__name__
+            raise FormatError(f"{self.label}: a {topic} message cannot be decoded ({detail})") from err
 
     def first_message(self, topic: str) -> Any | None:
         """The first message of ``topic`` (None when it has none)."""
@@ -169,10 +194,13 @@ def describe_topics(topics: Sequence[TopicSummary]) -> str:
     """One-line listing of image topics (or, when there are none, of all topics)."""
     images = [t for t in topics if t.msgtype in IMAGE_TYPES]
     if images:
-        listing = "; ".join(f"{t.topic} ({t.msgtype}, {t.count} msgs)" for t in images)
-        return f"image topics found: {listing}"
-    listing = "; ".join(f"{t.topic} ({t.msgtype}, {t.count} msgs)" for t in topics) or "none"
-    return f"no image topics; topics found: {listing}"
+        return f"image topics found: {list_topics(images)}"
+    return f"no image topics; topics found: {list_topics(topics)}"
+
+
+def list_topics(topics: Sequence[TopicSummary]) -> str:
+    """``/a (type, N msgs); /b (...)``, or ``none``."""
+    return "; ".join(f"{t.topic} ({t.msgtype}, {t.count} msgs)" for t in topics) or "none"
 
 
 # Ordered by preference: rectified colour first, then raw, then gray; compressed last.
