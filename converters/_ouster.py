@@ -28,11 +28,20 @@ INSTALL_HINT = "pip install 'occ-ingest[ouster]' (ouster-sdk>=1.0,<2)"
 _COLUMN_VALID = 0x1  # bit 0 of a column's status: the column was received
 
 
+_LOGGER_SET = False
+
+
 def _core() -> Any:
+    global _LOGGER_SET  # noqa: PLW0603 - the SDK's logger is process-wide; configure it once
     try:
         from ouster.sdk import core
     except ImportError as err:
         raise DependencyError(f"ouster-sdk is not installed ({err}); {INSTALL_HINT}") from err
+    if not _LOGGER_SET:
+        # The SDK logs warnings (e.g. "Incomplete chunk") to the console; library code never
+        # prints, and what matters reaches the caller as an error from this module.
+        core.init_logger("off")
+        _LOGGER_SET = True
     return core
 
 
@@ -124,17 +133,20 @@ class Recording:
 
     def __init__(self, path: Path, meta: Path | None) -> None:
         _core()
-        from ouster.sdk import open_source
+        from ouster.sdk import SourceURLException, open_source
 
         kwargs: dict[str, Any] = {"index": True}
         if meta is not None:
+            SensorModel.from_json(meta.read_text(errors="replace"), str(meta))  # its own clear error
             kwargs["meta"] = [str(meta)]
         try:
             source = open_source(str(path), **kwargs)
-        except (RuntimeError, ValueError, OSError) as err:
+        except (SourceURLException, RuntimeError, ValueError, OSError) as err:
             detail = " ".join(str(err).split())
             raise FormatError(f"{path}: ouster-sdk cannot open it ({detail})") from err
         infos = list(source.sensor_info)
+        if not infos:
+            raise FormatError(f"{path}: no sensor metadata in it (a truncated or incomplete recording?)")
         if len(infos) != 1:
             raise InputError(f"{path}: holds {len(infos)} sensors; only single-sensor recordings are read")
         self.path = path
