@@ -65,6 +65,21 @@ class FrameReturns:
     complete: bool
 
 
+def parse_metadata(text: str, origin: str) -> Any:
+    """The ``SensorInfo`` of metadata JSON (``origin`` names the file or topic in errors).
+
+    Raises:
+        FormatError: not JSON, or not Ouster sensor metadata.
+    """
+    core = _core()
+    try:
+        json.loads(text)
+        return core.SensorInfo(text)
+    except (ValueError, RuntimeError) as err:
+        detail = " ".join(str(err).split())
+        raise FormatError(f"{origin}: not valid Ouster sensor metadata ({detail})") from err
+
+
 class SensorModel:
     """Sensor metadata (``SensorInfo``) with its XYZ look-up table."""
 
@@ -77,14 +92,7 @@ class SensorModel:
     @classmethod
     def from_json(cls, text: str, origin: str) -> SensorModel:
         """Parse metadata JSON (``origin`` names the file or topic in errors)."""
-        core = _core()
-        try:
-            json.loads(text)
-            info = core.SensorInfo(text)
-        except (ValueError, RuntimeError) as err:
-            detail = " ".join(str(err).split())
-            raise FormatError(f"{origin}: not valid Ouster sensor metadata ({detail})") from err
-        return cls(info, origin)
+        return cls(parse_metadata(text, origin), origin)
 
     @property
     def packet_size(self) -> int:
@@ -137,7 +145,7 @@ class Recording:
 
         kwargs: dict[str, Any] = {"index": True}
         if meta is not None:
-            SensorModel.from_json(meta.read_text(errors="replace"), str(meta))  # its own clear error
+            parse_metadata(meta.read_text(errors="replace"), str(meta))  # a clearer error than the SDK's
             kwargs["meta"] = [str(meta)]
         try:
             source = open_source(str(path), **kwargs)

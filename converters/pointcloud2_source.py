@@ -142,29 +142,34 @@ def decode_cloud(msg: Any, where: str, labels: Path | None = None, index: int = 
             f"({height} rows of {row_step} bytes, {width} points of {point_step} bytes)"
         )
     cloud = np.ndarray(shape=(height, width), dtype=dtype, buffer=data, strides=(row_step, point_step))
-    cloud = cloud.reshape(-1)
-    points = np.stack([cloud["x"], cloud["y"], cloud["z"]], axis=1).astype(np.float32)
-    keep = np.any(points != 0, axis=1)
-    points = points[keep]
-    if points.shape[0] == 0:
+    # Per-column work on contiguous copies: reductions along the rows of an (N, 3) array are slow.
+    x, y, z = (cloud[axis].astype(np.float32).reshape(-1) for axis in "xyz")
+    keep = (x != 0) | (y != 0) | (z != 0)
+    count = int(np.count_nonzero(keep))
+    if count == 0:
         raise FormatError(f"{where}: empty cloud (every point is at the origin)")
+    points = np.empty((count, 3), dtype=np.float32)
+    for axis, values in enumerate((x, y, z)):
+        points[:, axis] = values[keep]
     if intensity_name is None:
-        intensity = np.zeros(points.shape[0], dtype=np.float32)
+        intensity = np.zeros(count, dtype=np.float32)
     else:
-        intensity = (cloud[intensity_name][keep].astype(np.float64) / 255.0).astype(np.float32)
+        raw_intensity = cloud[intensity_name].reshape(-1)[keep]
+        intensity = (raw_intensity.astype(np.float64) / 255.0).astype(np.float32)
     stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
     time_s, point_times = stamp_ns * 1e-9, None
     if time is not None:
-        relative = _relative_seconds(cloud[time[0]][keep], time[1], stamp_ns)
-        finite_points = np.all(np.isfinite(points), axis=1)
-        if not np.all(np.isfinite(relative[finite_points])):
+        relative = _relative_seconds(cloud[time[0]].reshape(-1)[keep], time[1], stamp_ns)
+        finite_points = np.isfinite(points[:, 0]) & np.isfinite(points[:, 1]) & np.isfinite(points[:, 2])
+        finite_times = relative[finite_points]
+        if not np.all(np.isfinite(finite_times)):
             raise FormatError(f"{where}: per-point time field {time[0]!r} holds non-finite values")
-        start = float(relative[finite_points].min()) if finite_points.any() else 0.0
+        start = float(finite_times.min()) if finite_times.size else 0.0
         time_s, point_times = time_s + start, relative - start
     return Scan(
         points=points,
         intensity=intensity,
-        labels=scan_labels(labels, index, points.shape[0]),
+        labels=scan_labels(labels, index, count),
         time_s=time_s,
         point_times=point_times,
     )

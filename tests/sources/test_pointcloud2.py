@@ -61,6 +61,11 @@ def test_each_driver_layout_round_trips(tmp_path: Path, clouds: list, layout: st
     _assert_matches(source, clouds, layout)
     assert source.describe()["scans"] == 3 and source.describe()["topic"] == "/points"
     source.close()
+    if kind == "mcap":  # the bare .mcap file, without the folder's metadata.yaml
+        (mcap,) = path.glob("*.mcap")
+        bare = _open(mcap)
+        _assert_matches(bare, clouds, layout)
+        bare.close()
 
 
 def test_big_endian_organised_padded_cloud_with_nans_in_ros2_sqlite(tmp_path: Path, clouds: list) -> None:
