@@ -186,53 +186,71 @@ def header_stamp_ns(raw: bytes, is_ros1: bool) -> int:
 class _Message:
     bag_ns: int
     rank: int  # messages of the topic before this one with the same bag time
+    stamp_ns: int
 
 
 class PointCloud2BagSource:
     """One PointCloud2 topic of an open bag; one message is one scan.
 
-    Opening indexes the topic (bag time and header stamp of every message, read from the serialized
-    bytes); ``scan(i)`` continues the last read when ``i`` follows it, else seeks by bag time.
+    Nothing is read when opened (the count is the bag's); reading in order streams the topic, and
+    every message read is remembered (bag time, header stamp) so that going back seeks by bag time.
+    A header stamp earlier than the one before raises when that message is first reached.
     """
 
-    def __init__(self, bag: BagSource, topic: str, labels: Path | None = None) -> None:
+    def __init__(self, bag: BagSource, topic: str, count: int, labels: Path | None = None) -> None:
         self.name = Path(bag.paths[0]).name
         self.topic = topic
         self._bag = bag
         self._labels = labels
         self._where = f"{bag.label} {topic}"
-        self._messages = self._index()
+        self._count = count
+        self._seen: list[_Message] = []
         self._cursor: Iterator[tuple[str, int, bytes]] | None = None
-        self._next = -1
-
-    def _index(self) -> list[_Message]:
-        messages: list[_Message] = []
-        previous_ns, previous_stamp = None, None
-        for count, (_, bag_ns, raw) in enumerate(self._bag.raw_messages([self.topic])):
-            stamp = header_stamp_ns(raw, self._bag.is_ros1)
-            if previous_stamp is not None and stamp < previous_stamp:
-                raise FormatError(
-                    f"{self._where}: timestamps go backwards: message {count} is stamped "
-                    f"{stamp * 1e-9:.6f} s, before message {count - 1} ({previous_stamp * 1e-9:.6f} s)"
-                )
-            rank = messages[-1].rank + 1 if previous_ns == bag_ns else 0
-            messages.append(_Message(bag_ns, rank))
-            previous_ns, previous_stamp = bag_ns, stamp
-        if not messages:
+        self._next = 0  # index of the message the cursor yields next
+        if count == 0:
             raise InputError(f"{self._where}: topic has no messages")
-        return messages
 
     def __len__(self) -> int:
-        return len(self._messages)
+        return self._count
+
+    def _seek(self, index: int) -> None:
+        """Place the cursor on message ``index``, or on the last one seen when it lies beyond."""
+        if not self._seen:
+            self._cursor, self._next = self._bag.raw_messages([self.topic]), 0
+            return
+        self._next = min(index, len(self._seen) - 1)
+        target = self._seen[self._next]
+        self._cursor = self._bag.raw_messages([self.topic], target.bag_ns, None)
+        for _ in range(target.rank):
+            next(self._cursor)
+
+    def _remember(self, index: int, bag_ns: int, raw: bytes) -> None:
+        stamp = header_stamp_ns(raw, self._bag.is_ros1)
+        previous = self._seen[-1] if self._seen else None
+        if previous is not None and stamp < previous.stamp_ns:
+            raise FormatError(
+                f"{self._where}: timestamps go backwards: message {index} is stamped "
+                f"{stamp * 1e-9:.6f} s, before message {index - 1} ({previous.stamp_ns * 1e-9:.6f} s)"
+            )
+        rank = previous.rank + 1 if previous is not None and previous.bag_ns == bag_ns else 0
+        self._seen.append(_Message(bag_ns, rank, stamp))
 
     def _raw(self, index: int) -> bytes:
-        if self._cursor is None or self._next != index:
-            message = self._messages[index]
-            self._cursor = self._bag.raw_messages([self.topic], message.bag_ns, None)
-            for _ in range(message.rank):
-                next(self._cursor)
-        self._next = index + 1
-        return next(self._cursor)[2]
+        if self._cursor is None or self._next > index or (self._next < index < len(self._seen)):
+            self._seek(index)
+        assert self._cursor is not None
+        while True:
+            try:
+                _, bag_ns, raw = next(self._cursor)
+            except StopIteration:
+                raise FormatError(
+                    f"{self._where}: the bag holds {self._next} messages, its index says {self._count}"
+                ) from None
+            if self._next == len(self._seen):
+                self._remember(self._next, bag_ns, raw)
+            self._next += 1
+            if self._next > index:
+                return raw
 
     def scan(self, index: int) -> Scan:
         if not 0 <= index < len(self):
@@ -290,7 +308,7 @@ def open_rosbag_lidar(path: Path, options: SourceOptions) -> PointCloud2BagSourc
         topic = chosen[0]
         if topic.msgtype == PACKET_TYPE:
             return open_ouster_bag(bag, topic.topic, options)
-        return PointCloud2BagSource(bag, topic.topic, options.labels)
+        return PointCloud2BagSource(bag, topic.topic, topic.count, options.labels)
     except BaseException:
         bag.__exit__()
         raise

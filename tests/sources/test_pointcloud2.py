@@ -92,6 +92,15 @@ def test_zero_points_are_dropped_as_no_returns(clouds: list) -> None:
     np.testing.assert_array_equal(scan.points, cloud.points[100:])
 
 
+def test_random_access_before_reading_in_order(tmp_path: Path, clouds: list) -> None:
+    path = write_bag(tmp_path / "run.bag", "ros1", cloud_records(clouds, LAYOUTS["livox"], True))
+    source = _open(path)
+    for index in (2, 0, 2, 1, 1):
+        np.testing.assert_array_equal(source.scan(index).points, clouds[index].points)
+    with pytest.raises(IndexError):
+        source.scan(3)
+
+
 def test_split_ros1_bag_reads_as_one_recording(tmp_path: Path, clouds: list) -> None:
     records = cloud_records(clouds, LAYOUTS["velodyne"], True)
     folder = tmp_path / "split"
@@ -192,9 +201,10 @@ def test_empty_cloud(tmp_path: Path) -> None:
 
 def test_timestamps_going_backwards(tmp_path: Path) -> None:
     fields = (("x", F32, 0), ("y", F32, 4), ("z", F32, 8))
-    path = _one_cloud_bag(tmp_path, fields, 12, stamps=(0, 200_000_000, 100_000_000))
+    path = _one_cloud_bag(tmp_path, fields, 12, width=5, stamps=(0, 200_000_000, 100_000_000))
+    source = open_rosbag_lidar(path, SourceOptions())
     with pytest.raises(FormatError, match=r"bad.bag /points: timestamps go backwards: message 2 is stamped"):
-        open_rosbag_lidar(path, SourceOptions())
+        source.scan(2)  # raised when the message is first reached, in or out of order
 
 
 def test_buffer_shorter_than_its_layout(tmp_path: Path) -> None:
