@@ -16,6 +16,8 @@ import numpy as np
 
 from occ_ingest.formats.scan import read_scan
 
+from ..live.bagfixtures import _Msgs
+
 DERIVED = "ouster-sdk/derived_kitti/sequences/00/velodyne"
 STAMP0_NS = 1_700_000_000_123_456_789
 PERIOD_NS = 100_000_000
@@ -201,25 +203,8 @@ def encode(
     return stamp_ns, rows.tobytes(), height, width, width * layout.point_step + row_pad
 
 
-class Messages:
-    """PointCloud2 / String message factory for ROS 1 (noetic) or ROS 2 (humble)."""
-
-    def __init__(self, ros1: bool) -> None:
-        from rosbags.typesys import Stores, get_typestore
-
-        self.ros1 = ros1
-        self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-        self.T = self.ts.types
-
-    def serialize(self, msg: Any, msgtype: str) -> bytes:
-        data = self.ts.serialize_ros1(msg, msgtype) if self.ros1 else self.ts.serialize_cdr(msg, msgtype)
-        return bytes(data)
-
-    def header(self, stamp_ns: int, frame_id: str = "lidar") -> Any:
-        stamp = self.T["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
-        if self.ros1:
-            return self.T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame_id)
-        return self.T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
+class Messages(_Msgs):
+    """PointCloud2 / String messages for ROS 1 (noetic) or ROS 2 (humble), on the stereo tests' factory."""
 
     def cloud(
         self,
@@ -237,7 +222,7 @@ class Messages:
             for name, datatype, offset in fields
         ]
         return self.T["sensor_msgs/msg/PointCloud2"](
-            header=self.header(stamp_ns),
+            header=self.header(stamp_ns, "lidar"),
             height=height,
             width=width,
             fields=point_fields,
