@@ -165,7 +165,8 @@ def decode_cloud(msg: Any, where: str, labels: Path | None = None, index: int = 
         if not np.all(np.isfinite(finite_times)):
             raise FormatError(f"{where}: per-point time field {time[0]!r} holds non-finite values")
         start = float(finite_times.min()) if finite_times.size else 0.0
-        time_s, point_times = time_s + start, relative - start
+        # NaN points carry whatever time the driver left in them: 0 keeps every offset >= 0.
+        time_s, point_times = time_s + start, np.where(finite_points, relative - start, 0.0)
     return Scan(
         points=points,
         intensity=intensity,

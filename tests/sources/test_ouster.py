@@ -157,6 +157,17 @@ def test_metadata_of_another_sensor_mode(tmp_path: Path) -> None:
         open_rosbag_lidar(fixture_path(RAW_BAG), SourceOptions(meta=fixture_path(META)))
 
 
+def test_packets_of_another_udp_profile(tmp_path: Path) -> None:
+    import json
+
+    metadata = json.loads(_bag_metadata(tmp_path).read_text())
+    metadata["lidar_data_format"]["udp_profile_lidar"] = "RNG19_RFL8_SIG16_NIR16"
+    metadata["config_params"]["udp_profile_lidar"] = "RNG19_RFL8_SIG16_NIR16"
+    (tmp_path / "other.json").write_text(json.dumps(metadata))
+    with pytest.raises(FormatError, match=r"a lidar packet of 8448 bytes, but the metadata .*expects 24832"):
+        open_rosbag_lidar(fixture_path(RAW_BAG), SourceOptions(meta=tmp_path / "other.json"))
+
+
 def test_truncated_pcap(tmp_path: Path) -> None:
     data = fixture_path(PCAP).read_bytes()
     cut = tmp_path / "cut.pcap"

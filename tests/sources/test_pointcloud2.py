@@ -72,8 +72,10 @@ def test_big_endian_organised_padded_cloud_with_nans_in_ros2_sqlite(tmp_path: Pa
     records = cloud_records(clouds, LAYOUTS["ouster"], False, big_endian=True, height=16, row_pad=6)
     source = _open(write_bag(bag_path(tmp_path, "sqlite3"), "sqlite3", records))
     _assert_matches(source, clouds, "ouster")
-    nan_rows = ~np.all(np.isfinite(source.scan(0).points), axis=1)
+    scan = source.scan(0)
+    nan_rows = ~np.all(np.isfinite(scan.points), axis=1)
     assert 0 < nan_rows.sum() < 16  # the tail of the last row
+    assert scan.point_times is not None and not scan.point_times[nan_rows].any()
     source.close()
 
 
