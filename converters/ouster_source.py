@@ -38,6 +38,7 @@ _PCAP_MAGICS = {
 }
 _PCAP_HEADER_BYTES = 24
 _RECORD_HEADER_BYTES = 16
+_WALK_CHUNK_BYTES = 1 << 20
 
 
 def scan_labels(folder: Path | None, index: int, count: int) -> NDArray[np.uint16] | None:
@@ -109,12 +110,12 @@ def check_pcap_records(path: Path) -> int:
             )
         record = struct.Struct(order + "IIII")
         offset, count = _PCAP_HEADER_BYTES, 0
-        while offset < size:
-            stream.seek(offset)
-            raw = stream.read(_RECORD_HEADER_BYTES)
-            if len(raw) < _RECORD_HEADER_BYTES:
-                break
-            included = record.unpack(raw)[2]
+        buffer, base = b"", offset  # file bytes [base, base + len(buffer))
+        while offset + _RECORD_HEADER_BYTES <= size:
+            if offset + _RECORD_HEADER_BYTES > base + len(buffer):
+                stream.seek(offset)
+                buffer, base = stream.read(_WALK_CHUNK_BYTES), offset
+            included = record.unpack_from(buffer, offset - base)[2]
             if offset + _RECORD_HEADER_BYTES + included > size:
                 break
             offset += _RECORD_HEADER_BYTES + included
