@@ -1,4 +1,4 @@
-"""Rerun logging for inspection: the only module that imports ``rerun`` (rerun-sdk 0.41).
+"""Rerun logging for inspection: the only module that imports ``rerun`` (rerun-sdk 0.46).
 
 Entity tree (``T_a_b`` maps frame b into frame a, metres):
 
@@ -24,6 +24,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import socket
+import subprocess
+import tempfile
+import time
+import urllib.parse
 import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -38,10 +43,13 @@ from numpy.typing import NDArray
 
 from calib.kitti import KittiCalib
 from occ_ingest import imagecodec
+from occ_ingest.colormaps import display_colors, grid_colors, mostly_plain, score_colors, voxel_colors
 from occ_ingest.errors import ConfigError, DependencyError, FormatError, OutputExistsError
 from occ_ingest.formats.scan import semantic_ids
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
-from occ_ingest.labelmap import EMPTY_LABEL, IGNORE_LABEL, LabelMap
+from occ_ingest.labelmap import EMPTY_LABEL, LabelMap
+from occ_ingest.prediction_view import PredictionFrame, ScoreSummary
+from occ_ingest.render import birds_eye, score_legend
 from occ_ingest.view_geometry import (
     block_any,
     lidar_poses_from_kitti,
@@ -59,6 +67,9 @@ SCAN = "world/ego/lidar/points"
 VOXELS = "world/ego/voxels"
 CAM = "world/ego/cam"
 CAM_RIGHT = "world/ego/cam_right"
+PRED = "world/ego/pred"
+BEV = "bev"
+LEGEND = "legend"
 METRICS = "metrics"
 DESCRIPTION = "description"
 
@@ -69,18 +80,10 @@ MASK_BLOCK = 2
 INVALID_COLOR = (150, 90, 220)
 OCCLUDED_COLOR = (60, 140, 170)
 ANOMALY_BOX_COLOR = (255, 40, 40)
+FALSE_POSITIVE_COLOR = (255, 170, 0)
+FALSE_NEGATIVE_COLOR = (170, 0, 255)
 UNIX_EPOCH_THRESHOLD_S = 1e8
 """times.txt values above this (1973) are taken as Unix timestamps, below as durations."""
-
-
-def display_colors(label_map: LabelMap) -> dict[int, tuple[int, int, int]]:
-    """Class id -> RGB for display: the map's colours, with near-black lifted so it shows on black."""
-    colors = label_map.class_colors_rgb()
-    out = {}
-    for cls, rgb in colors.items():
-        out[cls] = (110, 110, 110) if max(rgb) < 40 else rgb
-    out[IGNORE_LABEL] = (165, 165, 165)
-    return out
 
 
 def annotation_context(label_map: LabelMap) -> rr.AnnotationContext:
@@ -210,16 +213,20 @@ def log_projected(
     width: int,
     height: int,
     cell_px: int = 4,
+    colors: NDArray[np.uint8] | None = None,
+    name: str = "projected",
 ) -> int:
-    """Project LiDAR-frame points (voxel centres, a scan) into the camera: Points2D at ``<entity>/projected``.
+    """Project LiDAR-frame points (voxel centres, a scan) into the camera: Points2D at ``<entity>/<name>``
+    with their class ids or (N, 3) RGB ``colors``.
 
     Only the nearest point per ``cell_px`` pixel cell is kept. Returns the number logged.
     """
     proj = project_points(points_lidar, P, T_cam0_lidar, width, height, cell_px=cell_px)
     ids = None if class_ids is None else np.asarray(class_ids, dtype=np.uint16)[proj.index]
+    rgb = None if colors is None else np.asarray(colors, dtype=np.uint8)[proj.index]
     rec.log(
-        f"{entity}/projected",
-        rr.Points2D(proj.uv, radii=rr.Radius.ui_points(2.0), class_ids=ids, draw_order=10.0),
+        f"{entity}/{name}",
+        rr.Points2D(proj.uv, radii=rr.Radius.ui_points(2.0), class_ids=ids, colors=rgb, draw_order=10.0),
     )
     return int(proj.index.size)
 
@@ -249,7 +256,7 @@ def _log_voxels(
     centers: NDArray[np.float32],
     class_ids: NDArray[np.uint16] | None,
     *,
-    color: tuple[int, int, int] | None,
+    color: tuple[int, int, int] | NDArray[np.uint8] | None,
     grid: VoxelGridSpec,
     style: str,
     radius_scale: float,
@@ -264,7 +271,10 @@ def _log_voxels(
         )
         return
     index = np.floor((centers - np.asarray(grid.min_corner)) / grid.voxel_size).astype(np.int32)
-    colors = palette[class_ids] if class_ids is not None else np.asarray([color], dtype=np.uint8)
+    if color is not None:
+        colors = np.asarray(color, dtype=np.uint8).reshape(-1, 3)
+    else:
+        colors = palette[np.asarray(class_ids)]
     rec.log(
         entity,
         rr.VoxelGridMap(
@@ -311,12 +321,17 @@ def log_voxel_grid(
     palette = np.full((0x10000, 3), 128, dtype=np.uint8)
     for cid, rgb in display_colors(label_map).items():
         palette[cid] = rgb
+    # STU/OccOoD maps: most voxels are "inlier"/ignored; colour those by height so the scene reads.
+    height_rgb = None
+    if mostly_plain(semantic.values, label_map):
+        z = np.floor((semantic.centers[:, 2] - grid.min_corner[2]) / grid.voxel_size).astype(np.int64)
+        height_rgb = voxel_colors(semantic.values, z, grid.dims[2], label_map, by_height=True)
     _log_voxels(
         rec,
         f"{VOXELS}/semantic",
         semantic.centers,
         semantic.values,
-        color=None,
+        color=height_rgb,
         grid=grid,
         style=style,
         radius_scale=1.0,
@@ -402,25 +417,128 @@ def log_series_style(rec: rr.RecordingStream, names: Sequence[str]) -> None:
         rec.log(f"{METRICS}/{name}", rr.SeriesLines(names=[name]), static=True)
 
 
-def default_blueprint(cameras: Sequence[str] = (CAM,), *, show_masks: bool = False) -> rrb.Blueprint:
-    """The default layout: the 3D view beside the camera view(s), metrics below the cameras.
+def eye_controls(grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> rrb.EyeControls3D:
+    """The 3D views' start camera: behind and above the ego vehicle, looking forward over the grid
+    (the offline renderer's :func:`occ_ingest.render.chase_camera`), following the ego pose."""
+    from occ_ingest.render import chase_camera
 
-    Invalid/occluded voxel entities start hidden unless ``show_masks``; toggle them in the
-    viewer's blueprint panel.
+    cam = chase_camera(grid)
+    return rrb.EyeControls3D(
+        position=cam.position, look_target=cam.look_at, eye_up=cam.up, tracking_entity=EGO
+    )
+
+
+def _hidden(*entities: str) -> Any:
+    return {e: rrb.EntityBehavior(visible=False) for e in entities}
+
+
+def default_blueprint(
+    cameras: Sequence[str] = (CAM,),
+    *,
+    show_masks: bool = False,
+    prediction: bool = False,
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+) -> rrb.Blueprint:
+    """The default layout: the 3D view beside the camera view(s), bird's-eye views and metrics.
+
+    Invalid/occluded voxel entities start hidden unless ``show_masks``. With ``prediction``: three
+    3D views side by side with the same start camera (semantic prediction, anomaly score with the
+    hidden FP/FN error voxels, ground truth), the camera with the score projected, the bird's-eye
+    views, the score legend and the per-frame metrics. Toggle entities in the blueprint panel.
     """
-    overrides: dict[str, rrb.EntityBehavior] = {}
-    if not show_masks:
-        overrides = {f"{VOXELS}/{n}": rrb.EntityBehavior(visible=False) for n in ("invalid", "occluded")}
-    view3d = rrb.Spatial3DView(origin=WORLD, name="3D", overrides=overrides)  # type: ignore[arg-type]
-    side: list[Any] = [
-        rrb.Spatial2DView(origin=cam, name=cam.rsplit("/", 1)[-1], contents=["$origin/**"]) for cam in cameras
+    masks = () if show_masks else (f"{VOXELS}/invalid", f"{VOXELS}/occluded")
+    eye = eye_controls(grid)
+    bev = rrb.Spatial2DView(origin=BEV, name="bird's-eye")
+    metrics = rrb.TimeSeriesView(origin=METRICS, name="metrics")
+    description = rrb.TextDocumentView(origin=DESCRIPTION, name="description")
+    if not prediction:
+        view3d = rrb.Spatial3DView(origin=WORLD, name="3D", overrides=_hidden(*masks), eye_controls=eye)
+        side: list[Any] = [
+            rrb.Spatial2DView(origin=cam, name=cam.rsplit("/", 1)[-1], contents=["$origin/**"])
+            for cam in cameras
+        ]
+        side += [bev, metrics, description]
+        return rrb.Blueprint(
+            rrb.Horizontal(view3d, rrb.Vertical(*side), column_shares=[3, 2]),
+            rrb.TimePanel(state="collapsed"),
+            collapse_panels=False,
+        )
+    others = ["+ $origin/**", f"- {VOXELS}/**", f"- {PRED}/**", f"- {SCAN}"]
+    views3d = [
+        rrb.Spatial3DView(
+            origin=WORLD,
+            name="semantic prediction",
+            contents=[*others, f"+ {PRED}/semantic"],
+            eye_controls=eye,
+        ),
+        rrb.Spatial3DView(
+            origin=WORLD,
+            name="anomaly score",
+            contents=[*others, f"+ {PRED}/score", f"+ {PRED}/errors/**"],
+            overrides=_hidden(f"{PRED}/errors/false_positive", f"{PRED}/errors/false_negative"),
+            eye_controls=eye,
+        ),
+        rrb.Spatial3DView(
+            origin=WORLD,
+            name="ground truth",
+            contents=["+ $origin/**", f"- {PRED}/**"],
+            overrides=_hidden(*masks),
+            eye_controls=eye,
+        ),
     ]
-    side.append(rrb.TimeSeriesView(origin=METRICS, name="metrics"))
-    side.append(rrb.TextDocumentView(origin=DESCRIPTION, name="description"))
+    camera = rrb.Spatial2DView(
+        origin=CAM,
+        name="camera: anomaly score",
+        contents=["$origin/**"],
+        overrides=_hidden(f"{CAM}/projected"),
+    )
+    legend = rrb.Spatial2DView(origin=LEGEND, name="score legend")
     return rrb.Blueprint(
-        rrb.Horizontal(view3d, rrb.Vertical(*side), column_shares=[3, 2]),
+        rrb.Vertical(
+            rrb.Horizontal(*views3d),
+            rrb.Horizontal(camera, bev, rrb.Vertical(legend, metrics, row_shares=[1, 3]), description),
+            row_shares=[3, 2],
+        ),
         rrb.TimePanel(state="collapsed"),
         collapse_panels=False,
+    )
+
+
+def log_prediction(
+    rec: rr.RecordingStream,
+    frame: PredictionFrame,
+    summary: ScoreSummary,
+    label_map: LabelMap,
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+    """Log one frame's prediction under ``world/ego/pred``: ``semantic`` (class ids), ``score``
+    (blue-to-red colours of the displayed score on the shown voxels), ``errors/false_positive`` and
+    ``errors/false_negative`` at the threshold; ``metrics/frame_auroc``, ``metrics/frame_ap`` are
+    logged by the caller. Returns the shown voxels' (N, 3) centres and (N, 3) score colours."""
+    radius = grid.voxel_size * 0.5
+    if frame.semantics is not None:
+        occupied = frame.semantics != EMPTY_LABEL
+        sem = voxel_set(occupied, frame.semantics, grid)
+        rec.log(f"{PRED}/semantic", rr.Points3D(sem.centers, radii=radius, class_ids=sem.values))
+    shown = voxel_set(frame.shown, None, grid)
+    rgb = score_colors(frame.display_score[frame.shown], summary.lo, summary.hi)
+    rec.log(f"{PRED}/score", rr.Points3D(shown.centers, radii=radius, colors=rgb))
+    for name, mask, color in (
+        ("false_positive", frame.false_positive, FALSE_POSITIVE_COLOR),
+        ("false_negative", frame.false_negative, FALSE_NEGATIVE_COLOR),
+    ):
+        vs = voxel_set(mask, None, grid)
+        rec.log(f"{PRED}/errors/{name}", rr.Points3D(vs.centers, radii=radius * 0.8, colors=[color]))
+    return shown.centers, rgb
+
+
+def log_bev(rec: rr.RecordingStream, name: str, image: NDArray[np.uint8]) -> None:
+    """A bird's-eye (top-down) RGB image of the grid as PNG at ``bev/<name>``."""
+    rec.log(
+        f"{BEV}/{name}",
+        rr.EncodedImage(
+            contents=imagecodec.encode_png(np.ascontiguousarray(image[:, :, ::-1])), media_type="image/png"
+        ),
     )
 
 
@@ -439,6 +557,72 @@ class _RecorderState:
     poses: dict[int, NDArray[np.float64]] = field(default_factory=dict)
     trajectory_logged: bool = False
     series: set[str] = field(default_factory=set)
+    prediction: bool = False
+    legend: tuple[float, float, float] | None = None
+
+
+SERVER_START_TIMEOUT_S = 20.0
+
+
+def _web_host(bind: str) -> str:
+    return "localhost" if bind in ("0.0.0.0", "::", "") else bind
+
+
+def start_web_server(bind: str, web_port: int, grpc_port: int) -> tuple[subprocess.Popen[bytes], str, str]:
+    """Start the rerun CLI of the installed rerun-sdk as a web viewer + gRPC proxy, both listening on
+    ``bind`` (the SDK's own web server always binds 0.0.0.0). Returns the process, the web viewer URL
+    and the gRPC URL to log to.
+
+    Raises:
+        DependencyError: the CLI is missing or does not start listening in time.
+    """
+    import rerun_cli
+
+    exe = Path(rerun_cli.__file__).parent / "rerun"
+    if not exe.is_file():
+        raise DependencyError(f"{exe}: the rerun CLI of rerun-sdk is missing (needed by --serve)")
+    host = _web_host(bind)
+    grpc_url = f"rerun+http://{host}:{grpc_port}/proxy"
+    cmd = [
+        str(exe),
+        "--serve-web",
+        "--bind",
+        bind,
+        "--port",
+        str(grpc_port),
+        "--web-viewer-port",
+        str(web_port),
+    ]
+    # The server logs for as long as it serves: a file, never a pipe that fills up.
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+        deadline = time.monotonic() + SERVER_START_TIMEOUT_S
+        pending = {web_port, grpc_port}
+        while pending:
+            if proc.poll() is not None:
+                log.seek(0)
+                lines = log.read().decode(errors="replace").strip().splitlines()
+                raise DependencyError(f"rerun --serve-web exited: {lines[-1] if lines else proc.returncode}")
+            if time.monotonic() > deadline:
+                stop_web_server(proc)
+                raise DependencyError(f"rerun --serve-web did not listen on {bind}:{sorted(pending)} in time")
+            for port in list(pending):
+                with contextlib.suppress(OSError), socket.create_connection((host, port), timeout=0.2):
+                    pending.discard(port)
+            time.sleep(0.1)
+    web_url = f"http://{host}:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
+    return proc, web_url, grpc_url
+
+
+def stop_web_server(proc: subprocess.Popen[bytes]) -> None:
+    """End the server started by :func:`start_web_server` (terminate, then kill after 5 s)."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 class RerunRecorder:
@@ -456,7 +640,7 @@ class RerunRecorder:
             None passes the PNG/JPEG bytes through unchanged.
         project: also project voxels / points into camera images.
         spawn: stream to a newly spawned native viewer as well.
-        serve: host a gRPC server on localhost and a web viewer for it (see :attr:`web_url`).
+        serve: host a web viewer and a gRPC server for it on ``bind`` (see :attr:`web_url`).
         force: overwrite an existing ``path_rrd``.
         description: markdown shown in the description view.
     """
@@ -476,8 +660,9 @@ class RerunRecorder:
         force: bool = False,
         description: str | None = None,
         app_id: str = "occ_ingest",
-        web_port: int | None = None,
+        web_port: int = 9090,
         grpc_port: int = 9876,
+        bind: str = "127.0.0.1",
     ) -> None:
         if voxel_style not in VOXEL_STYLES:
             raise ConfigError(f"voxel style must be one of {', '.join(VOXEL_STYLES)}, got {voxel_style!r}")
@@ -505,6 +690,7 @@ class RerunRecorder:
         self._closed = False
         self._finished = False
         self._tmp: Path | None = None
+        self._server: subprocess.Popen[bytes] | None = None
         self.rec = new_recording(app_id)
         sinks: list[Any] = []
         try:
@@ -516,12 +702,9 @@ class RerunRecorder:
                 self.rec.spawn(port=grpc_port, connect=False, default_blueprint=default_blueprint())
                 sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{grpc_port}/proxy"))
             if serve:
-                server = rr.GrpcServerSink("127.0.0.1", grpc_port)
-                sinks.append(server)
+                self._server, self.web_url, grpc_url = start_web_server(bind, web_port, grpc_port)
+                sinks.append(rr.GrpcSink(grpc_url))
             self.rec.set_sinks(*sinks)
-            if serve:
-                rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=server.uri)
-                self.web_url = f"http://localhost:{web_port or 9090}/?url={server.uri}"
         except (RuntimeError, OSError) as err:
             self._discard()
             raise DependencyError(f"could not start the Rerun sink: {err}") from err
@@ -624,6 +807,11 @@ class RerunRecorder:
             style=self.voxel_style,
             masks=self.masks,
         )
+        log_bev(
+            self.rec,
+            "dataset",
+            birds_eye(classes != EMPTY_LABEL, grid_colors(classes, self.label_map), scale=1),
+        )
         values = stats.as_dict()
         if image is not None and calib is not None:
             cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)
@@ -651,6 +839,52 @@ class RerunRecorder:
             width=cam.width,
             height=cam.height,
             cell_px=cell_px,
+        )
+
+    def log_prediction_frame(self, frame_index: int, frame: PredictionFrame, summary: ScoreSummary) -> None:
+        """Log one frame's prediction (after its :meth:`log_voxel_frame`, same frame index): the
+        ``world/ego/pred`` voxels, the score projected into the camera, the bird's-eye views of the
+        prediction, the per-frame AuROC / AP and, once, the score legend."""
+        self._frame(frame_index, None, None)
+        self._state.prediction = True
+        if self._state.legend != (summary.lo, summary.hi, summary.threshold):
+            legend = score_legend(summary.lo, summary.hi, summary.threshold)
+            self.rec.log(
+                LEGEND,
+                rr.EncodedImage(
+                    contents=imagecodec.encode_png(legend[:, :, ::-1].copy()), media_type="image/png"
+                ),
+                static=True,
+            )
+            self._state.legend = (summary.lo, summary.hi, summary.threshold)
+        centers, rgb = log_prediction(self.rec, frame, summary, self.label_map, self.grid)
+        if frame.semantics is not None:
+            sem_rgb = grid_colors(frame.semantics, self.label_map)
+            log_bev(self.rec, "prediction", birds_eye(frame.semantics != EMPTY_LABEL, sem_rgb, scale=1))
+        score_rgb = score_colors(frame.display_score, summary.lo, summary.hi)
+        log_bev(self.rec, "score", birds_eye(frame.shown, score_rgb, scale=1))
+        cam = self._state.cameras.get(CAM)
+        if cam is not None and self.project:
+            log_projected(
+                self.rec,
+                CAM,
+                centers,
+                None,
+                P=cam.P,
+                T_cam0_lidar=cam.T_cam0_lidar,
+                width=cam.width,
+                height=cam.height,
+                cell_px=4,
+                colors=rgb,
+                name="score",
+            )
+        self._scalars(
+            {
+                "frame_auroc": frame.auroc,
+                "frame_ap": frame.ap,
+                "false_positive": int(np.count_nonzero(frame.false_positive)),
+                "false_negative": int(np.count_nonzero(frame.false_negative)),
+            }
         )
 
     def log_scan(
@@ -752,7 +986,8 @@ class RerunRecorder:
             poses = np.stack([self._state.poses[k] for k in sorted(self._state.poses)])
             log_trajectory(self.rec, poses)
         cameras = [c for c in (CAM, CAM_RIGHT) if c in self._state.cameras] or [CAM]
-        self.rec.send_blueprint(default_blueprint(cameras), make_active=True, make_default=True)
+        blueprint = default_blueprint(cameras, prediction=self._state.prediction, grid=self.grid)
+        self.rec.send_blueprint(blueprint, make_active=True, make_default=True)
         self.rec.flush()
         self._finished = True
 
@@ -763,14 +998,21 @@ class RerunRecorder:
         self.finish()
         self.rec.disconnect()
         self._closed = True
+        self._stop_server()
         if self._tmp is not None and self.path is not None:
             os.replace(self._tmp, self.path)
         return self.path
+
+    def _stop_server(self) -> None:
+        if self._server is not None:
+            stop_web_server(self._server)
+            self._server = None
 
     def _discard(self) -> None:
         self._closed = True
         with contextlib.suppress(Exception):
             self.rec.disconnect()
+        self._stop_server()
         if self._tmp is not None:
             with contextlib.suppress(FileNotFoundError):
                 self._tmp.unlink()
