@@ -70,6 +70,7 @@ CAM_RIGHT = "world/ego/cam_right"
 PRED = "world/ego/pred"
 BEV = "bev"
 LEGEND = "legend"
+SCORES = "scores"
 METRICS = "metrics"
 DESCRIPTION = "description"
 
@@ -405,16 +406,17 @@ def log_scan_points(
     rec.log(SCAN, rr.Points3D(xyz[:, :3], radii=rr.Radius.ui_points(1.5), class_ids=ids, colors=color))
 
 
-def log_frame_scalars(rec: rr.RecordingStream, stats: Mapping[str, float]) -> None:
-    """Per-frame statistics as Scalars at ``metrics/<name>``."""
+def log_frame_scalars(rec: rr.RecordingStream, stats: Mapping[str, float], root: str = METRICS) -> None:
+    """Per-frame statistics as Scalars at ``<root>/<name>`` (``metrics/`` by default)."""
     for name, value in stats.items():
-        rec.log(f"{METRICS}/{name}", rr.Scalars([float(value)]))
+        rec.log(f"{root}/{name}", rr.Scalars([float(value)]))
 
 
-def log_series_style(rec: rr.RecordingStream, names: Sequence[str]) -> None:
-    """Static SeriesLines naming each ``metrics/<name>`` series."""
+def log_series_style(rec: rr.RecordingStream, names: Sequence[str], root: str = METRICS) -> None:
+    """Static SeriesLines naming each ``<root>/<name>`` series (with markers: a few frames read too)."""
     for name in names:
-        rec.log(f"{METRICS}/{name}", rr.SeriesLines(names=[name]), static=True)
+        rec.log(f"{root}/{name}", rr.SeriesLines(names=[name]), static=True)
+        rec.log(f"{root}/{name}", rr.SeriesPoints(names=[name], marker_sizes=[3.0]), static=True)
 
 
 def eye_controls(grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> rrb.EyeControls3D:
@@ -493,10 +495,21 @@ def default_blueprint(
         overrides=_hidden(f"{CAM}/projected"),
     )
     legend = rrb.Spatial2DView(origin=LEGEND, name="score legend")
+    scores = rrb.TimeSeriesView(
+        origin=SCORES, name="frame AuROC / AP", axis_y=rrb.ScalarAxis(range=(0.0, 1.0), zoom_lock=True)
+    )
+    bevs = rrb.Tabs(
+        *(
+            rrb.Spatial2DView(origin=f"{BEV}/{n}", name=f"bird's-eye: {n}")
+            for n in ("score", "prediction", "dataset")
+        )
+    )
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(*views3d),
-            rrb.Horizontal(camera, bev, rrb.Vertical(legend, metrics, row_shares=[1, 3]), description),
+            rrb.Horizontal(
+                camera, bevs, rrb.Vertical(legend, scores, metrics, row_shares=[1, 3, 3]), description
+            ),
             row_shares=[3, 2],
         ),
         rrb.TimePanel(state="collapsed"),
@@ -568,6 +581,20 @@ def _web_host(bind: str) -> str:
     return "localhost" if bind in ("0.0.0.0", "::", "") else bind
 
 
+def _die_with_parent() -> Any:
+    """A preexec function asking Linux to end the child when this process dies, however it dies
+    (None elsewhere). libc is looked up here, in the parent: the child only makes the one call."""
+    import ctypes
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return None
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    pr_set_pdeathsig = 1
+    return lambda: prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
 def start_web_server(bind: str, web_port: int, grpc_port: int) -> tuple[subprocess.Popen[bytes], str, str]:
     """Start the rerun CLI of the installed rerun-sdk as a web viewer + gRPC proxy, both listening on
     ``bind`` (the SDK's own web server always binds 0.0.0.0). Returns the process, the web viewer URL
@@ -595,7 +622,10 @@ def start_web_server(bind: str, web_port: int, grpc_port: int) -> tuple[subproce
     ]
     # The server logs for as long as it serves: a file, never a pipe that fills up.
     with tempfile.TemporaryFile() as log:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+        # The preexec function makes one prctl call (no Python-level locking), safe despite threads.
+        proc = subprocess.Popen(  # noqa: PLW1509
+            cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log, preexec_fn=_die_with_parent()
+        )
         deadline = time.monotonic() + SERVER_START_TIMEOUT_S
         pending = {web_port, grpc_port}
         while pending:
@@ -730,12 +760,12 @@ class RerunRecorder:
             log_world(self.rec, z_up=z_up)
             self._state.z_up_logged = True
 
-    def _scalars(self, stats: Mapping[str, float]) -> None:
-        new = [n for n in stats if n not in self._state.series]
+    def _scalars(self, stats: Mapping[str, float], root: str = METRICS) -> None:
+        new = [n for n in stats if f"{root}/{n}" not in self._state.series]
         if new:
-            log_series_style(self.rec, new)
-            self._state.series.update(new)
-        log_frame_scalars(self.rec, stats)
+            log_series_style(self.rec, new, root)
+            self._state.series.update(f"{root}/{n}" for n in new)
+        log_frame_scalars(self.rec, stats, root)
 
     def _camera(
         self, entity: str, image: bytes, P: NDArray[np.floating], Tr: NDArray[np.floating]
@@ -880,12 +910,11 @@ class RerunRecorder:
             )
         self._scalars(
             {
-                "frame_auroc": frame.auroc,
-                "frame_ap": frame.ap,
                 "false_positive": int(np.count_nonzero(frame.false_positive)),
                 "false_negative": int(np.count_nonzero(frame.false_negative)),
             }
         )
+        self._scalars({"frame_auroc": frame.auroc, "frame_ap": frame.ap}, root=SCORES)
 
     def log_scan(
         self,

@@ -5,14 +5,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from occ_ingest.errors import ConfigError
+from occ_ingest.errors import ConfigError, InputError, OutputExistsError
 
 if TYPE_CHECKING:
-    from occ_ingest.view_sources import ViewFrame
+    from rich.console import Console
+
+    from occ_ingest.prediction_view import PredictionFrame, PredictionInputs, ScoreSummary
+    from occ_ingest.view_sources import ViewFrame, ViewSource
     from occ_ingest.viewer import RerunRecorder
 
 
@@ -32,9 +35,34 @@ class ViewConfig:
     project: bool = True
     label_map: str | None = None
     force: bool = False
+    pred: Path | None = None
+    threshold: float | None = None
+    from_logits: bool = False
+    bind: str = "127.0.0.1"
+    web_port: int = 9090
+    grpc_port: int = 9876
 
     def __post_init__(self) -> None:
+        import ipaddress
+        import math
+
         from occ_ingest.viewer import MASK_STYLES, VOXEL_STYLES
+
+        if self.threshold is not None and not math.isfinite(self.threshold):
+            raise ConfigError(f"--threshold must be a finite number, got {self.threshold}")
+        if (self.threshold is not None or self.from_logits) and self.pred is None:
+            raise ConfigError("--threshold and --from-logits need --pred")
+        try:
+            ipaddress.ip_address(self.bind)
+        except ValueError as err:
+            raise ConfigError(
+                f"--bind must be an IP address (e.g. 127.0.0.1 or 0.0.0.0), got {self.bind!r}"
+            ) from err
+        for name, port in (("--web-port", self.web_port), ("--grpc-port", self.grpc_port)):
+            if not 1 <= port <= 65535:
+                raise ConfigError(f"{name} must be in 1..65535, got {port}")
+        if self.web_port == self.grpc_port:
+            raise ConfigError(f"--web-port and --grpc-port must differ, both are {self.web_port}")
 
         if self.voxel_style not in VOXEL_STYLES:
             raise ConfigError(f"--voxels must be one of {', '.join(VOXEL_STYLES)}, got {self.voxel_style!r}")
@@ -46,6 +74,82 @@ class ViewConfig:
             )
         if self.save is not None and self.save.suffix != ".rrd":
             raise ConfigError(f"--save {self.save}: a Rerun recording must end in .rrd")
+
+
+@dataclass(frozen=True)
+class ShownPredictions:
+    """The predictions of one viewed sequence, checked and summarised (score range, threshold)."""
+
+    inputs: PredictionInputs
+    summary: ScoreSummary
+    source: ViewSource
+    from_logits: bool
+    pred: Path
+
+    @classmethod
+    def open(
+        cls, pred: Path, source: ViewSource, *, from_logits: bool, threshold: float | None, console: Console
+    ) -> ShownPredictions:
+        """Find and read every frame's prediction and ground truth once (errors before any output)."""
+        from rich.progress import Progress
+
+        from occ_ingest.prediction_view import find_prediction_inputs, summarise_scores
+
+        if source.layout != "vaa-stu":
+            raise InputError(f"{source.seq_dir}: --pred needs a VAA-STU dataset (written by occ-ingest stu)")
+        inputs = find_prediction_inputs(pred, source.seq, source.frames, source.labels_dir, source.seq_dir)
+        with Progress(console=console, transient=True) as bar:
+            task = bar.add_task("reading predictions", total=len(source.frames))
+            summary = summarise_scores(
+                inputs,
+                source.label_map,
+                lambda path: _load(path, from_logits, source),
+                threshold,
+                progress=lambda: bar.advance(task),
+            )
+        return cls(inputs=inputs, summary=summary, source=source, from_logits=from_logits, pred=pred)
+
+    def frame(self, index: int) -> PredictionFrame:
+        """The shown prediction of frame ``index``."""
+        from occ_ingest.prediction_view import prediction_frame, read_truth
+
+        score, semantics = _load(self.inputs.predictions[index], self.from_logits, self.source)
+        truth = read_truth(self.inputs, index, self.source.grid)
+        return prediction_frame(score, semantics, truth, self.source.label_map, self.summary)
+
+    def describe(self) -> str:
+        """Markdown lines for the description view."""
+        s = self.summary
+        return (
+            f"\n## Prediction\n\n- predictions: `{self.pred}`"
+            f"{' (scored from logits)' if self.from_logits else ''}\n"
+            f"- score range: {s.lo:.4g} .. {s.hi:.4g} (blue .. red; predicted-empty voxels get {s.lo:.4g})\n"
+            f"- error voxels at threshold {s.threshold:.4g} ({s.threshold_source}): "
+            "false positives orange, false negatives purple (hidden at first)\n"
+        )
+
+
+def _load(path: Path, from_logits: bool, source: ViewSource) -> tuple[Any, Any]:
+    from occ_ingest.prediction_view import load_scores
+
+    return load_scores(path, from_logits=from_logits, grid=source.grid)
+
+
+def _serve_until_stopped() -> None:
+    """Sleep until Ctrl-C or SIGTERM (both end the server cleanly: the recorder stops it)."""
+    import signal
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def default_rrd_path(path: Path, seq: str) -> Path:
@@ -142,6 +246,33 @@ def view(
         str | None, typer.Option("--label-map", help="Label map name or YAML (default: from the dataset).")
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing .rrd.")] = False,
+    pred: Annotated[
+        Path | None,
+        typer.Option(
+            "--pred",
+            help="Predictions beside the ground truth: PRED/<seq>/NNNNNN.npz|npy as `occ-ingest eval` reads.",
+        ),
+    ] = None,
+    threshold: Annotated[
+        float | None,
+        typer.Option(
+            "--threshold",
+            help="Score threshold of the FP/FN error voxels (default: 95 % TPR over the shown frames).",
+        ),
+    ] = None,
+    from_logits: Annotated[
+        bool,
+        typer.Option("--from-logits", help="Score 'logits' with OccOoD's anomaly-sensitive score (as eval)."),
+    ] = False,
+    bind: Annotated[
+        str,
+        typer.Option(
+            "--bind",
+            help="Address --serve listens on (web viewer and gRPC); 0.0.0.0 opens it to the network.",
+        ),
+    ] = "127.0.0.1",
+    web_port: Annotated[int, typer.Option("--web-port", help="Port of the web viewer (--serve).")] = 9090,
+    grpc_port: Annotated[int, typer.Option("--grpc-port", help="Port of the gRPC server (--serve).")] = 9876,
 ) -> int:
     """Inspect a dataset in Rerun: voxels by class with anomalies as bright boxes, invalid/occluded
     voxels as toggleable entities, scans coloured by label, the trajectory and ego pose, the sensor
@@ -150,6 +281,11 @@ def view(
     PATH is recognised as a VAA-STU dataset (written by `occ-ingest stu`), a raw STU/SemanticKITTI
     sequence or a KITTI stereo folder (from `bag2kitti`/`zed2kitti`). Headless by default: writes an
     .rrd and prints the command that opens it.
+
+    With --pred (VAA-STU only): the predicted classes, the anomaly score (blue low, red high; voxels
+    predicted empty get the minimum score) and the ground truth in three 3D views with one start
+    camera, FP/FN voxels at --threshold (hidden at first), per-frame AuROC/AP, the score projected
+    into the camera and bird's-eye views. --serve listens on 127.0.0.1 unless --bind says otherwise.
     """
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -170,6 +306,12 @@ def view(
         project=not no_project,
         label_map=label_map,
         force=force,
+        pred=pred,
+        threshold=threshold,
+        from_logits=from_logits,
+        bind=bind,
+        web_port=web_port,
+        grpc_port=grpc_port,
     )
     err = Console(stderr=True, soft_wrap=True)
     out = Console(soft_wrap=True)
@@ -179,6 +321,16 @@ def view(
     target = config.save
     if target is None and not (config.spawn or config.serve):
         target = default_rrd_path(config.path, source.seq)
+    if target is not None and target.exists() and not config.force:
+        raise OutputExistsError(f"{target} exists; rerun with --force to overwrite it")
+    shown = None
+    description = source.describe()
+    if config.pred is not None:
+        # Every prediction is read and checked before anything is written.
+        shown = ShownPredictions.open(
+            config.pred, source, from_logits=config.from_logits, threshold=config.threshold, console=err
+        )
+        description += shown.describe()
     recorder = RerunRecorder(
         target,
         source.label_map,
@@ -190,8 +342,11 @@ def view(
         spawn=config.spawn,
         serve=config.serve,
         force=config.force,
-        description=source.describe(),
+        description=description,
         app_id=f"occ_ingest_{source.layout}_{source.seq}",
+        web_port=config.web_port,
+        grpc_port=config.grpc_port,
+        bind=config.bind,
     )
     with recorder:
         if source.poses_lidar is not None:
@@ -208,15 +363,13 @@ def view(
             task = progress.add_task("frames", total=len(source.frames))
             for frame in iter_frames(source):
                 log_frame(recorder, frame, source.layout, source.calib)
+                if shown is not None:
+                    recorder.log_prediction_frame(frame.index, shown.frame(frame.index), shown.summary)
                 progress.advance(task)
         recorder.finish()
         if config.serve:
             out.print(f"serving the web viewer at {recorder.web_url} (Ctrl-C to stop)", markup=False)
-            try:
-                while True:
-                    time.sleep(1.0)
-            except KeyboardInterrupt:
-                pass
+            _serve_until_stopped()
     written = recorder.path
     if written is not None:
         size_mb = written.stat().st_size / 1e6
