@@ -623,8 +623,12 @@ def start_web_server(bind: str, web_port: int, grpc_port: int) -> tuple[subproce
     # The server logs for as long as it serves: a file, never a pipe that fills up.
     with tempfile.TemporaryFile() as log:
         # The preexec function makes one prctl call (no Python-level locking), safe despite threads.
-        proc = subprocess.Popen(  # noqa: PLW1509
-            cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log, preexec_fn=_die_with_parent()
+        proc = subprocess.Popen(
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=log,
+            preexec_fn=_die_with_parent(),  # noqa: PLW1509
         )
         deadline = time.monotonic() + SERVER_START_TIMEOUT_S
         pending = {web_port, grpc_port}
