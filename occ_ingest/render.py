@@ -27,6 +27,8 @@ FACE_SHADE = (0.70, 0.55, 1.0)
 EDGE_SHADE = 0.6
 EDGE_WIDTH = 0.07
 """Fraction of a face's width, at each border, drawn as the cube's edge."""
+EDGE_MIN_PX = 6.0
+"""Edges are drawn only on voxels at least this many pixels wide (far away they only make moire)."""
 BACKGROUND = (255, 255, 255)
 
 
@@ -106,6 +108,7 @@ def _raycast(
     face_shade: NDArray[np.float64],
     edge_shade: float,
     edge_width: float,
+    edge_min_px: float,
     background: NDArray[np.uint8],
 ) -> NDArray[np.uint8]:
     nx, ny, nz = occupied.shape
@@ -165,9 +168,11 @@ def _raycast(
             while True:
                 if occupied[idx[0], idx[1], idx[2]]:
                     shade = face_shade[axis]
+                    # t is the depth in voxels (the ray's camera z is 1): a voxel spans focal / t pixels.
+                    near = focal > edge_min_px * t
                     # Distance of the hit point to the face's border, in the face's two directions.
                     for a in range(3):
-                        if a != axis:
+                        if near and a != axis:
                             f = origin_vox[a] + t * d[a] - idx[a]
                             if f < edge_width or f > 1.0 - edge_width:
                                 shade *= edge_shade
@@ -217,6 +222,7 @@ def render_voxels(
         np.asarray(FACE_SHADE, dtype=np.float64),
         EDGE_SHADE,
         EDGE_WIDTH,
+        EDGE_MIN_PX,
         np.asarray(background, dtype=np.uint8),
     )
 
@@ -274,3 +280,33 @@ def score_legend(
         x = margin + round((threshold - lo) / (hi - lo) * (width - 2 * margin - 1))
         cv2.line(image, (x, 4), (x, height // 2 + 4), (0, 0, 0), 2)
     return image
+
+
+def fit_tile(
+    image: NDArray[np.uint8], width: int, height: int, background: tuple[int, int, int] = BACKGROUND
+) -> NDArray[np.uint8]:
+    """``image`` (H, W, 3) scaled to fit a (height, width) tile, centred on ``background``."""
+    import cv2
+
+    h, w = image.shape[:2]
+    scale = min(width / w, height / h)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_NEAREST
+    scaled = cv2.resize(np.ascontiguousarray(image), size, interpolation=interp)
+    tile = np.empty((height, width, 3), dtype=np.uint8)
+    tile[:] = background
+    y0, x0 = (height - size[1]) // 2, (width - size[0]) // 2
+    tile[y0 : y0 + size[1], x0 : x0 + size[0]] = scaled
+    return tile
+
+
+def caption(tile: NDArray[np.uint8], text: str) -> NDArray[np.uint8]:
+    """A copy of ``tile`` with ``text`` written at its top left (black on a white box)."""
+    import cv2
+
+    out = tile.copy()
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    (w, h), base = cv2.getTextSize(text, font, 0.55, 1)
+    cv2.rectangle(out, (0, 0), (w + 10, h + base + 8), (255, 255, 255), -1)
+    cv2.putText(out, text, (5, h + 4), font, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    return out

@@ -1,0 +1,295 @@
+"""``occ-ingest render OUT``: pictures and a video of voxel grids without a display (PNG per frame,
+optionally MP4), with a model's prediction in the OccOoD paper's panel when ``--pred`` is given."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import numpy as np
+import typer
+
+from occ_ingest.errors import ConfigError, DependencyError, InputError, OutputExistsError
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from occ_ingest.commands.view import ShownPredictions
+    from occ_ingest.view_sources import ViewFrame, ViewSource
+
+OOD_GT_OTHER = (205, 205, 205)
+"""Colour of non-anomaly voxels in the OoD ground-truth panel."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RenderConfig:
+    """Resolved options of ``occ-ingest render``."""
+
+    path: Path
+    out: Path
+    seq: str | None = None
+    frames: str | None = None
+    pred: Path | None = None
+    from_logits: bool = False
+    video: Path | None = None
+    fps: float = 10.0
+    width: int = 640
+    height: int = 360
+    label_map: str | None = None
+    force: bool = False
+
+    def __post_init__(self) -> None:
+        if not (64 <= self.width <= 4096 and 64 <= self.height <= 4096):
+            raise ConfigError(
+                f"--width/--height must be in 64..4096 pixels, got {self.width} x {self.height}"
+            )
+        if not (math.isfinite(self.fps) and 0 < self.fps <= 120):
+            raise ConfigError(f"--fps must be in (0, 120], got {self.fps}")
+        if self.video is not None and self.video.suffix.lower() != ".mp4":
+            raise ConfigError(f"--video {self.video}: must be an .mp4 file")
+        if self.from_logits and self.pred is None:
+            raise ConfigError("--from-logits needs --pred")
+
+
+def frame_classes(frame: ViewFrame, source: ViewSource) -> NDArray[np.uint8]:
+    """(X, Y, Z) class ids of a VAA-STU frame (0 empty, 255 ignored), as ``view`` shows them."""
+    if frame.voxel_labels is None:
+        raise InputError(f"{source.seq_dir / 'voxels'}: frame {frame.index:06d} has no voxel grid")
+    labels = np.asarray(frame.voxel_labels)
+    if frame.labels_are_classes:
+        return labels.astype(np.uint8)
+    return np.take(source.label_map.completion_lut(), labels.astype(np.uint16)).astype(np.uint8)
+
+
+def camera_tile(frame: ViewFrame, width: int, height: int) -> NDArray[np.uint8]:
+    """The frame's camera image fitted to a tile (a grey tile saying so when there is none)."""
+    from occ_ingest import imagecodec
+    from occ_ingest.render import caption, fit_tile
+
+    if frame.image is None:
+        return caption(np.full((height, width, 3), 230, dtype=np.uint8), "no camera image")
+    return fit_tile(np.asarray(imagecodec.decode(frame.image), dtype=np.uint8)[:, :, ::-1], width, height)
+
+
+def frame_picture(
+    frame: ViewFrame, source: ViewSource, shown: ShownPredictions | None, width: int, height: int
+) -> NDArray[np.uint8]:
+    """One frame's picture (RGB): [3D | bird's-eye] of the dataset; with a prediction, the paper's
+    row [input image | semantic prediction | anomaly score | OoD ground truth] above the bird's-eye
+    views [ground truth | prediction | score | legend]."""
+    from occ_ingest.colormaps import anomaly_color, grid_colors, score_colors
+    from occ_ingest.labelmap import EMPTY_LABEL
+    from occ_ingest.render import birds_eye, caption, chase_camera, fit_tile, render_voxels, score_legend
+
+    camera = chase_camera(source.grid, width, height)
+    lm = source.label_map
+    classes = frame_classes(frame, source)
+    occupied = classes != EMPTY_LABEL
+    gt_rgb = grid_colors(classes, lm)
+    bev_gt = caption(fit_tile(birds_eye(occupied, gt_rgb), width, height), "bird's-eye: dataset")
+    if shown is None:
+        view = caption(render_voxels(occupied, gt_rgb, camera, source.grid), f"frame {frame.index:06d}")
+        return np.concatenate([view, bev_gt], axis=1)
+    pf = shown.frame(frame.index)
+    summary = shown.summary
+    score_rgb = score_colors(pf.display_score, summary.lo, summary.hi)
+    ood_rgb = np.empty_like(gt_rgb)
+    ood_rgb[:] = OOD_GT_OTHER
+    ood_rgb[np.isin(classes, lm.anomaly_classes)] = anomaly_color(lm)
+    top = [caption(camera_tile(frame, width, height), f"input image {frame.index:06d}")]
+    bottom = [bev_gt]
+    if pf.semantics is not None:
+        sem_occ = pf.semantics != EMPTY_LABEL
+        sem_rgb = grid_colors(pf.semantics, lm)
+        top.append(caption(render_voxels(sem_occ, sem_rgb, camera, source.grid), "semantic prediction"))
+        bottom.append(caption(fit_tile(birds_eye(sem_occ, sem_rgb), width, height), "bird's-eye: prediction"))
+    top.append(caption(render_voxels(pf.shown, score_rgb, camera, source.grid), "anomaly score"))
+    top.append(caption(render_voxels(occupied, ood_rgb, camera, source.grid), "OoD ground truth"))
+    bottom.append(caption(fit_tile(birds_eye(pf.shown, score_rgb), width, height), "bird's-eye: score"))
+    legend = score_legend(summary.lo, summary.hi, summary.threshold, width=min(width, 480))
+    bottom.append(caption(fit_tile(legend, width, height), f"score (threshold {summary.threshold:.3g})"))
+    while len(bottom) < len(top):
+        bottom.append(np.full((height, width, 3), 255, dtype=np.uint8))
+    return np.concatenate([np.concatenate(top, axis=1), np.concatenate(bottom[: len(top)], axis=1)], axis=0)
+
+
+class VideoFile:
+    """An MP4 written through OpenCV's VideoWriter to a temporary name, renamed on :meth:`commit`."""
+
+    def __init__(self, path: Path, fps: float) -> None:
+        self.path = Path(path)
+        self.fps = fps
+        self.tmp = self.path.with_name(f".{self.path.stem}.{os.getpid()}.tmp.mp4")
+        self._writer: Any = None
+        self.frames = 0
+
+    def write(self, rgb: NDArray[np.uint8]) -> None:
+        """Append one RGB frame (all frames must have the size of the first)."""
+        import cv2
+
+        if self._writer is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fourcc = cv2.VideoWriter.fourcc(*"mp4v")
+            self._writer = cv2.VideoWriter(str(self.tmp), fourcc, self.fps, (rgb.shape[1], rgb.shape[0]))
+            if not self._writer.isOpened():
+                raise DependencyError(f"{self.path}: OpenCV cannot write MP4 (mp4v) video here")
+        self._writer.write(np.ascontiguousarray(rgb[:, :, ::-1]))
+        self.frames += 1
+
+    def commit(self) -> None:
+        """Close the file and move it into place."""
+        if self._writer is not None:
+            self._writer.release()
+            os.replace(self.tmp, self.path)
+
+    def discard(self) -> None:
+        """Close and delete the temporary file."""
+        if self._writer is not None:
+            self._writer.release()
+        with contextlib.suppress(FileNotFoundError):
+            self.tmp.unlink()
+
+
+def check_outputs(config: RenderConfig, frames: tuple[int, ...]) -> None:
+    """Refuse existing pictures or video unless ``force`` (before any work)."""
+    if config.force:
+        return
+    if config.video is not None and config.video.exists():
+        raise OutputExistsError(f"{config.video} exists; rerun with --force to overwrite it")
+    for f in frames:
+        if (config.out / f"{f:06d}.png").exists():
+            raise OutputExistsError(
+                f"{config.out / f'{f:06d}.png'} exists; rerun with --force to overwrite it"
+            )
+
+
+def render_command(
+    path: Annotated[
+        Path, typer.Argument(help="VAA-STU dataset root or sequence folder (from `occ-ingest stu`).")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Folder for the pictures: one NNNNNN.png per frame.")],
+    *,
+    seq: Annotated[
+        str | None, typer.Option("--seq", help="Sequence (needed when PATH holds several).")
+    ] = None,
+    frames: Annotated[
+        str | None, typer.Option("--frames", help="Frame numbers START:END (END exclusive), e.g. 0:50.")
+    ] = None,
+    pred: Annotated[
+        Path | None,
+        typer.Option(
+            "--pred", help="Predictions PRED/<seq>/NNNNNN.npz|npy (as eval reads): the paper's panel."
+        ),
+    ] = None,
+    from_logits: Annotated[
+        bool, typer.Option("--from-logits", help="Score 'logits' with OccOoD's anomaly-sensitive score.")
+    ] = False,
+    video: Annotated[
+        Path | None, typer.Option("--video", help="Also write the pictures as an MP4 (OpenCV, mp4v).")
+    ] = None,
+    fps: Annotated[float, typer.Option("--fps", help="Frames per second of --video.")] = 10.0,
+    width: Annotated[int, typer.Option("--width", help="Width of one tile of the picture, pixels.")] = 640,
+    height: Annotated[int, typer.Option("--height", help="Height of one tile of the picture, pixels.")] = 360,
+    label_map: Annotated[
+        str | None, typer.Option("--label-map", help="Label map name or YAML (default: from the dataset).")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing pictures and video.")] = False,
+) -> int:
+    """Render voxel grids to PNG pictures (and an MP4) without a display.
+
+    Each picture: the grid as shaded cubes in class colours, anomalies in a colour no other class
+    uses, seen from behind and above the ego vehicle, beside a bird's-eye view. With --pred: the
+    OccOoD paper's panel, input image | semantic prediction | anomaly score (blue low, red high) |
+    OoD ground truth, above the bird's-eye views and the score legend. Tiles are --width x
+    --height; the pictures appear in --out only when all frames are done.
+    """
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from occ_ingest import atomic, imagecodec
+    from occ_ingest.commands.view import ShownPredictions
+    from occ_ingest.manifest import write_manifest
+    from occ_ingest.view_sources import iter_frames, open_source
+
+    config = RenderConfig(
+        path=path,
+        out=out,
+        seq=seq,
+        frames=frames,
+        pred=pred,
+        from_logits=from_logits,
+        video=video,
+        fps=fps,
+        width=width,
+        height=height,
+        label_map=label_map,
+        force=force,
+    )
+    err = Console(stderr=True, soft_wrap=True)
+    source = open_source(config.path, seq=config.seq, frames=config.frames, label_map=config.label_map)
+    if source.layout != "vaa-stu":
+        raise InputError(
+            f"{source.seq_dir}: render needs voxel grids (a VAA-STU dataset from occ-ingest stu)"
+        )
+    check_outputs(config, source.frames)
+    shown = None
+    if config.pred is not None:
+        shown = ShownPredictions.open(
+            config.pred, source, from_logits=config.from_logits, threshold=None, console=err
+        )
+    stage = config.out.parent / f".{config.out.name}.{os.getpid()}.tmp"
+    movie = VideoFile(config.video, config.fps) if config.video is not None else None
+    try:
+        stage.mkdir(parents=True)
+        with Progress(
+            TextColumn(f"render {source.seq}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            console=err,
+            transient=True,
+        ) as bar:
+            task = bar.add_task("frames", total=len(source.frames))
+            size = None
+            for frame in iter_frames(source):
+                picture = frame_picture(frame, source, shown, config.width, config.height)
+                size = picture.shape
+                atomic.write_bytes(
+                    stage / f"{frame.index:06d}.png", imagecodec.encode_png(picture[:, :, ::-1].copy())
+                )
+                if movie is not None:
+                    movie.write(picture)
+                bar.advance(task)
+        write_manifest(
+            stage / "manifest.json",
+            command="render",
+            config=config,
+            inputs={"dataset": source.seq_dir, "pred": config.pred},
+            outputs={"frames": list(source.frames), "size": list(size or ()), "video": config.video},
+        )
+        config.out.mkdir(parents=True, exist_ok=True)
+        for item in sorted(stage.iterdir()):
+            os.replace(item, config.out / item.name)
+        if movie is not None:
+            movie.commit()
+    except BaseException:
+        if movie is not None:
+            movie.discard()
+        raise
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    print(
+        f"wrote {len(source.frames)} pictures to {config.out}"
+        + (f" and {config.video}" if config.video else "")
+    )
+    return 0
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``render`` to the app."""
+    app.command("render")(render_command)
