@@ -70,6 +70,7 @@ CAM_RIGHT = "world/ego/cam_right"
 PRED = "world/ego/pred"
 BEV = "bev"
 LEGEND = "legend"
+LOOK_TARGET = "world/ego/look_target"
 SCORES = "scores"
 METRICS = "metrics"
 DESCRIPTION = "description"
@@ -426,8 +427,16 @@ def eye_controls(grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> rrb.EyeControls3D
 
     cam = chase_camera(grid)
     return rrb.EyeControls3D(
-        position=cam.position, look_target=cam.look_at, eye_up=cam.up, tracking_entity=EGO
+        position=cam.position, look_target=cam.look_at, eye_up=cam.up, tracking_entity=LOOK_TARGET
     )
+
+
+def log_look_target(rec: rr.RecordingStream, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> None:
+    """Static ``world/ego/look_target``: the point ahead of the ego the 3D views look at and follow
+    (tracking the ego itself would centre it and leave half the view empty)."""
+    from occ_ingest.render import chase_camera
+
+    rec.log(LOOK_TARGET, rr.Transform3D(translation=chase_camera(grid).look_at), static=True)
 
 
 def _hidden(*entities: str) -> Any:
@@ -744,6 +753,7 @@ class RerunRecorder:
             raise DependencyError(f"could not start the Rerun sink: {err}") from err
         log_annotation_context(self.rec, label_map)
         log_lidar_rig(self.rec)
+        log_look_target(self.rec, grid)
         if description:
             log_description(self.rec, description)
 

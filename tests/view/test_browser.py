@@ -1,0 +1,131 @@
+"""The web viewer in a real browser: ``occ-ingest view --serve`` opened in headless Chromium
+(software WebGL through SwiftShader), checked on a screenshot and the page's console.
+
+Needs Debian's ``chromium`` and the ``playwright`` package (CI installs both); skipped without them.
+One test, about 40-70 s here (wasm start-up and software rendering dominate).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.view.conftest import build_vaa_stu
+
+REPO = Path(__file__).resolve().parents[2]
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+LOAD_TIMEOUT_S = 75.0
+VIEWPORT = (1280, 720)
+TOP_BAR_PX = 40
+
+pytestmark = pytest.mark.browser
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _anomaly_pixels(image: np.ndarray) -> np.ndarray:
+    """Pixels of the anomaly boxes / points (red; nothing else in the scene is red), below the
+    viewer's top bar (its notification dot is red too)."""
+    r, g, b = (image[:, :, c].astype(int) for c in range(3))
+    red = (r > 170) & (g < 90) & (b < 90)
+    red[:TOP_BAR_PX] = False
+    return red
+
+
+def test_web_viewer_draws_the_voxels(tmp_path: Path) -> None:
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not Path(CHROMIUM).is_file():
+        pytest.skip("chromium not installed (apt-get install chromium)")
+    import cv2
+
+    build_vaa_stu(tmp_path / "out", frames=(0, 5))
+    web, grpc = _free_port(), _free_port()
+    env = {**os.environ, "RERUN": "on"}
+    cmd = [sys.executable, "-m", "occ_ingest", "view", str(tmp_path / "out"), "--serve"]
+    cmd += ["--web-port", str(web), "--grpc-port", str(grpc), "--masks", "off"]
+    server = subprocess.Popen(
+        cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert server.stdout is not None
+        line = server.stdout.readline()
+        assert line.startswith("serving the web viewer at http://127.0.0.1:"), line + server.stderr.read()
+        url = line.split(" at ", 1)[1].split(" ", 1)[0]
+        # Both servers listen on localhost only (the default --bind).
+        listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True, check=False).stdout
+        for port in (web, grpc):
+            assert f"127.0.0.1:{port} " in listening and f"0.0.0.0:{port} " not in listening
+
+        errors: list[str] = []
+        with sync_api.sync_playwright() as p:
+            browser = p.chromium.launch(
+                executable_path=CHROMIUM,
+                args=[
+                    "--no-sandbox",
+                    "--use-angle=swiftshader",
+                    "--enable-unsafe-swiftshader",
+                    "--ignore-gpu-blocklist",
+                ],
+            )
+            page = browser.new_page(viewport={"width": VIEWPORT[0], "height": VIEWPORT[1]})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            # CI has no internet: answer the viewer's two requests off the machine (web font CSS,
+            # the welcome screen's examples list) locally and empty instead of failing them.
+            page.route(
+                lambda u: not u.startswith(("http://127.0.0.1:", "rerun")),
+                lambda route: route.fulfill(
+                    status=200,
+                    body="[]" if route.request.url.endswith(".json") else "",
+                    content_type="application/json" if route.request.url.endswith(".json") else "text/css",
+                ),
+            )
+            page.goto(url)
+            deadline = time.monotonic() + LOAD_TIMEOUT_S
+            shot = tmp_path / "viewer.png"
+            red = np.zeros((1, 1), bool)
+            # The 3D view: between the left panel and the camera column (x 0.125 w .. 0.535 w here).
+            w, h = VIEWPORT
+            left, right = int(0.13 * w), int(0.53 * w)
+            while time.monotonic() < deadline:
+                page.wait_for_timeout(3000)
+                page.screenshot(path=str(shot))
+                image = cv2.imread(str(shot))[:, :, ::-1]
+                red = _anomaly_pixels(image)[:, left:right]
+                if red.sum() > 30:
+                    break
+            browser.close()
+        _, xs = np.nonzero(red)
+        assert len(xs) > 30, f"no anomaly voxels in the 3D view within {LOAD_TIMEOUT_S} s (see {shot})"
+        # The anomaly is almost straight ahead of the ego (y = -1.5 m) and the camera looks forward
+        # from behind the ego: near the view's vertical centre line.
+        assert abs(np.median(xs) - (right - left) / 2) < 0.08 * w, (np.median(xs), shot)
+        # Not a blank panel: the ground layer's height colours cover much of the 3D view.
+        panel = image[int(0.1 * h) : int(0.9 * h), left:right].reshape(-1, 3).astype(int)
+        assert (np.ptp(panel, axis=1) > 12).mean() > 0.1
+        assert errors == [], errors
+    finally:
+        server.send_signal(signal.SIGTERM)
+        try:
+            code = server.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            raise
+        assert code == 0, server.stderr.read() if server.stderr else ""
+    # The viewer's server ended with the command.
+    for port in (web, grpc):
+        with pytest.raises(OSError), socket.create_connection(("127.0.0.1", port), timeout=1):
+            pass
