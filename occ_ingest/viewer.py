@@ -350,6 +350,7 @@ def log_voxel_grid(
             class_ids=semantic.values[anomaly],
             colors=[ANOMALY_BOX_COLOR],
             fill_mode="solid",
+            show_labels=False,  # the label box would hide the few voxels it names
         ),
     )
     counts = {"invalid": 0, "occluded": 0}
@@ -871,8 +872,11 @@ class RerunRecorder:
         class_ids: NDArray[np.integer] | None,
         *,
         cell_px: int,
+        colors: NDArray[np.uint8] | None = None,
+        name: str = "projected",
     ) -> int:
-        """Project LiDAR-frame points into the main camera view; returns how many were drawn."""
+        """Project LiDAR-frame points into the main camera view (``cam/<name>``); returns how many
+        were drawn."""
         return log_projected(
             self.rec,
             CAM,
@@ -883,6 +887,8 @@ class RerunRecorder:
             width=cam.width,
             height=cam.height,
             cell_px=cell_px,
+            colors=colors,
+            name=name,
         )
 
     def log_prediction_frame(self, frame_index: int, frame: PredictionFrame, summary: ScoreSummary) -> None:
@@ -909,19 +915,7 @@ class RerunRecorder:
         log_bev(self.rec, "score", birds_eye(frame.shown, score_rgb, scale=1))
         cam = self._state.cameras.get(CAM)
         if cam is not None and self.project:
-            log_projected(
-                self.rec,
-                CAM,
-                centers,
-                None,
-                P=cam.P,
-                T_cam0_lidar=cam.T_cam0_lidar,
-                width=cam.width,
-                height=cam.height,
-                cell_px=4,
-                colors=rgb,
-                name="score",
-            )
+            self._project(cam, centers, None, cell_px=4, colors=rgb, name="score")
         self._scalars(
             {
                 "false_positive": int(np.count_nonzero(frame.false_positive)),
