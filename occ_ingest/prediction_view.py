@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +21,10 @@ from numpy.typing import NDArray
 from occ_ingest.errors import ConfigError, InputError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import EMPTY_LABEL, LabelMap
+
+if TYPE_CHECKING:
+    from occ_ingest.ood_score import OodScoreConfig
+    from occ_ingest.view_sources import ViewSource
 
 DEFAULT_TPR = 0.95
 
@@ -60,15 +65,13 @@ def find_prediction_inputs(
         )
     labels: dict[int, Path] = {}
     invalid: dict[int, Path] = {}
+    labels_dir = labels_dir if labels_dir is not None else seq_dir.parent / "labels" / seq
     for f in frames:
-        lab = None if labels_dir is None else labels_dir / f"{f:06d}_1_1.npy"
-        inv = seq_dir / "voxels" / f"{f:06d}.invalid"
-        for path in (lab, inv):
-            if path is None or not path.is_file():
-                expected = path or seq_dir.parent / "labels" / seq / f"{f:06d}_1_1.npy"
-                raise InputError(f"{expected}: ground truth missing (--pred needs a VAA-STU dataset)")
-        assert lab is not None
-        labels[f], invalid[f] = lab, inv
+        labels[f] = labels_dir / f"{f:06d}_1_1.npy"
+        invalid[f] = seq_dir / "voxels" / f"{f:06d}.invalid"
+        for path in (labels[f], invalid[f]):
+            if not path.is_file():
+                raise InputError(f"{path}: ground truth missing (--pred needs a VAA-STU dataset)")
     return PredictionInputs(predictions={f: found[f] for f in frames}, gt_labels=labels, gt_invalid=invalid)
 
 
@@ -76,7 +79,7 @@ def load_scores(
     path: Path,
     *,
     from_logits: bool,
-    score_config: object | None = None,
+    score_config: OodScoreConfig | None = None,
     grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
 ) -> tuple[NDArray[np.float64], NDArray[np.uint8] | None]:
     """(X, Y, Z) float64 anomaly score and uint8 semantic classes (None when absent) of one file,
@@ -94,7 +97,7 @@ def load_scores(
             raise InputError(f"{path}: --from-logits needs a 'logits' array")
         cfg = score_config if score_config is not None else CLASS_SPLITS["semantickitti"]
         try:
-            score = anomaly_score_from_logits(pred.logits, cfg)  # type: ignore[arg-type]
+            score = anomaly_score_from_logits(pred.logits, cfg)
         except ConfigError as err:
             raise ConfigError(f"{path}: {err}") from err
     elif pred.anomaly_score is None:
@@ -236,3 +239,54 @@ def prediction_frame(
         auroc=auroc(counts),
         ap=average_precision(counts),
     )
+
+
+@dataclass(frozen=True)
+class ShownPredictions:
+    """The predictions of one viewed sequence, checked and summarised (score range, threshold)."""
+
+    inputs: PredictionInputs
+    summary: ScoreSummary
+    source: ViewSource
+    from_logits: bool
+    pred: Path
+
+    @classmethod
+    def open(
+        cls,
+        pred: Path,
+        source: ViewSource,
+        *,
+        from_logits: bool = False,
+        threshold: float | None = None,
+        progress: Callable[[], None] | None = None,
+    ) -> ShownPredictions:
+        """Find and read every selected frame's prediction and ground truth once, so bad input
+        fails before any output (``progress`` is called after each frame)."""
+        if source.layout != "vaa-stu":
+            raise InputError(f"{source.seq_dir}: --pred needs a VAA-STU dataset (written by occ-ingest stu)")
+        inputs = find_prediction_inputs(pred, source.seq, source.frames, source.labels_dir, source.seq_dir)
+
+        def load(path: Path) -> tuple[NDArray[np.float64], NDArray[np.uint8] | None]:
+            return load_scores(path, from_logits=from_logits, grid=source.grid)
+
+        summary = summarise_scores(inputs, source.label_map, load, threshold, progress=progress)
+        return cls(inputs=inputs, summary=summary, source=source, from_logits=from_logits, pred=pred)
+
+    def frame(self, index: int) -> PredictionFrame:
+        """The shown prediction of frame ``index`` (read again: one frame in memory at a time)."""
+        path = self.inputs.predictions[index]
+        score, semantics = load_scores(path, from_logits=self.from_logits, grid=self.source.grid)
+        truth = read_truth(self.inputs, index, self.source.grid)
+        return prediction_frame(score, semantics, truth, self.source.label_map, self.summary)
+
+    def describe(self) -> str:
+        """Markdown lines for the description view."""
+        s = self.summary
+        return (
+            f"\n## Prediction\n\n- predictions: `{self.pred}`"
+            f"{' (scored from logits)' if self.from_logits else ''}\n"
+            f"- score range: {s.lo:.4g} .. {s.hi:.4g} (blue .. red; predicted-empty voxels get {s.lo:.4g})\n"
+            f"- error voxels at threshold {s.threshold:.4g} ({s.threshold_source}): "
+            "false positives orange, false negatives purple (hidden at first)\n"
+        )

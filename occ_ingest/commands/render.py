@@ -19,7 +19,7 @@ from occ_ingest.errors import ConfigError, DependencyError, InputError, OutputEx
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from occ_ingest.commands.view import ShownPredictions
+    from occ_ingest.prediction_view import ShownPredictions
     from occ_ingest.view_sources import ViewFrame, ViewSource
 
 OOD_GT_OTHER = (205, 205, 205)
@@ -212,8 +212,8 @@ def render_command(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from occ_ingest import atomic, imagecodec
-    from occ_ingest.commands.view import ShownPredictions
     from occ_ingest.manifest import write_manifest
+    from occ_ingest.prediction_view import ShownPredictions
     from occ_ingest.view_sources import iter_frames, open_source
 
     config = RenderConfig(
@@ -239,9 +239,11 @@ def render_command(
     check_outputs(config, source.frames)
     shown = None
     if config.pred is not None:
-        shown = ShownPredictions.open(
-            config.pred, source, from_logits=config.from_logits, threshold=None, console=err
-        )
+        with Progress(console=err, transient=True) as reading:
+            task = reading.add_task("reading predictions", total=len(source.frames))
+            shown = ShownPredictions.open(
+                config.pred, source, from_logits=config.from_logits, progress=lambda: reading.advance(task)
+            )
     stage = config.out.parent / f".{config.out.name}.{os.getpid()}.tmp"
     movie = VideoFile(config.video, config.fps) if config.video is not None else None
     try:

@@ -5,17 +5,14 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from occ_ingest.errors import ConfigError, InputError, OutputExistsError
+from occ_ingest.errors import ConfigError, OutputExistsError
 
 if TYPE_CHECKING:
-    from rich.console import Console
-
-    from occ_ingest.prediction_view import PredictionFrame, PredictionInputs, ScoreSummary
-    from occ_ingest.view_sources import ViewFrame, ViewSource
+    from occ_ingest.view_sources import ViewFrame
     from occ_ingest.viewer import RerunRecorder
 
 
@@ -74,65 +71,6 @@ class ViewConfig:
             )
         if self.save is not None and self.save.suffix != ".rrd":
             raise ConfigError(f"--save {self.save}: a Rerun recording must end in .rrd")
-
-
-@dataclass(frozen=True)
-class ShownPredictions:
-    """The predictions of one viewed sequence, checked and summarised (score range, threshold)."""
-
-    inputs: PredictionInputs
-    summary: ScoreSummary
-    source: ViewSource
-    from_logits: bool
-    pred: Path
-
-    @classmethod
-    def open(
-        cls, pred: Path, source: ViewSource, *, from_logits: bool, threshold: float | None, console: Console
-    ) -> ShownPredictions:
-        """Find and read every frame's prediction and ground truth once (errors before any output)."""
-        from rich.progress import Progress
-
-        from occ_ingest.prediction_view import find_prediction_inputs, summarise_scores
-
-        if source.layout != "vaa-stu":
-            raise InputError(f"{source.seq_dir}: --pred needs a VAA-STU dataset (written by occ-ingest stu)")
-        inputs = find_prediction_inputs(pred, source.seq, source.frames, source.labels_dir, source.seq_dir)
-        with Progress(console=console, transient=True) as bar:
-            task = bar.add_task("reading predictions", total=len(source.frames))
-            summary = summarise_scores(
-                inputs,
-                source.label_map,
-                lambda path: _load(path, from_logits, source),
-                threshold,
-                progress=lambda: bar.advance(task),
-            )
-        return cls(inputs=inputs, summary=summary, source=source, from_logits=from_logits, pred=pred)
-
-    def frame(self, index: int) -> PredictionFrame:
-        """The shown prediction of frame ``index``."""
-        from occ_ingest.prediction_view import prediction_frame, read_truth
-
-        score, semantics = _load(self.inputs.predictions[index], self.from_logits, self.source)
-        truth = read_truth(self.inputs, index, self.source.grid)
-        return prediction_frame(score, semantics, truth, self.source.label_map, self.summary)
-
-    def describe(self) -> str:
-        """Markdown lines for the description view."""
-        s = self.summary
-        return (
-            f"\n## Prediction\n\n- predictions: `{self.pred}`"
-            f"{' (scored from logits)' if self.from_logits else ''}\n"
-            f"- score range: {s.lo:.4g} .. {s.hi:.4g} (blue .. red; predicted-empty voxels get {s.lo:.4g})\n"
-            f"- error voxels at threshold {s.threshold:.4g} ({s.threshold_source}): "
-            "false positives orange, false negatives purple (hidden at first)\n"
-        )
-
-
-def _load(path: Path, from_logits: bool, source: ViewSource) -> tuple[Any, Any]:
-    from occ_ingest.prediction_view import load_scores
-
-    return load_scores(path, from_logits=from_logits, grid=source.grid)
 
 
 def _serve_until_stopped() -> None:
@@ -290,6 +228,7 @@ def view(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from occ_ingest.prediction_view import ShownPredictions
     from occ_ingest.view_sources import iter_frames, open_source
     from occ_ingest.viewer import RerunRecorder
 
@@ -327,9 +266,15 @@ def view(
     description = source.describe()
     if config.pred is not None:
         # Every prediction is read and checked before anything is written.
-        shown = ShownPredictions.open(
-            config.pred, source, from_logits=config.from_logits, threshold=config.threshold, console=err
-        )
+        with Progress(console=err, transient=True) as bar:
+            task = bar.add_task("reading predictions", total=len(source.frames))
+            shown = ShownPredictions.open(
+                config.pred,
+                source,
+                from_logits=config.from_logits,
+                threshold=config.threshold,
+                progress=lambda: bar.advance(task),
+            )
         description += shown.describe()
     recorder = RerunRecorder(
         target,

@@ -121,3 +121,21 @@ def test_view_pred_bad_inputs(tmp_path: Path, run_cli) -> None:  # type: ignore[
         *run_cli("view", tmp_path / "out", "--threshold", "0.5", "--save", rrd)[:3:2]
     )
     assert "--bind must be an IP address" in view("--bind", "my host")
+
+
+def test_load_scores_from_logits_as_eval(tmp_path: Path) -> None:
+    from occ_ingest.grid import VoxelGridSpec
+    from occ_ingest.ood_score import CLASS_SPLITS, anomaly_score_from_logits
+    from occ_ingest.prediction_view import load_scores
+
+    grid = VoxelGridSpec(dims=(4, 4, 2))
+    logits = np.random.default_rng(0).normal(size=(20, 4, 4, 2)).astype(np.float32)
+    path = tmp_path / "000000.npz"
+    write_prediction(path, logits=logits, grid=grid)
+    score, semantics = load_scores(path, from_logits=True, grid=grid)
+    np.testing.assert_array_equal(score, anomaly_score_from_logits(logits, CLASS_SPLITS["semantickitti"]))
+    assert semantics is not None
+    np.testing.assert_array_equal(semantics, np.argmax(logits, axis=0))
+    write_prediction(path, anomaly_score=np.zeros((4, 4, 2)), grid=grid)
+    with pytest.raises(Exception, match="--from-logits needs a 'logits' array"):
+        load_scores(path, from_logits=True, grid=grid)
