@@ -7,6 +7,7 @@ One test, about 40-70 s here (wasm start-up and software rendering dominate).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -34,6 +35,24 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def _listening() -> dict[int, set[str]]:
+    """Port -> addresses of the machine's listening TCP sockets (from /proc/net/tcp and tcp6)."""
+    out: dict[int, set[str]] = {}
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with contextlib.suppress(FileNotFoundError), open(table) as fh:
+            for row in list(fh)[1:]:
+                local, state = row.split()[1], row.split()[3]
+                if state != "0A":  # LISTEN
+                    continue
+                addr_hex, port_hex = local.split(":")
+                if len(addr_hex) == 8:
+                    addr = socket.inet_ntop(socket.AF_INET, bytes.fromhex(addr_hex)[::-1])
+                else:
+                    addr = "::" if int(addr_hex, 16) == 0 else addr_hex
+                out.setdefault(int(port_hex, 16), set()).add(addr)
+    return out
 
 
 def _anomaly_pixels(image: np.ndarray) -> np.ndarray:
@@ -65,9 +84,9 @@ def test_web_viewer_draws_the_voxels(tmp_path: Path) -> None:
         assert line.startswith("serving the web viewer at http://127.0.0.1:"), line + server.stderr.read()
         url = line.split(" at ", 1)[1].split(" ", 1)[0]
         # Both servers listen on localhost only (the default --bind).
-        listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True, check=False).stdout
+        listening = _listening()
         for port in (web, grpc):
-            assert f"127.0.0.1:{port} " in listening and f"0.0.0.0:{port} " not in listening
+            assert listening.get(port) == {"127.0.0.1"}, listening.get(port)
 
         errors: list[str] = []
         with sync_api.sync_playwright() as p:
