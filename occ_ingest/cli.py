@@ -30,6 +30,7 @@ COMMAND_MODULES = (
     "extract",
     "simulate",
     "view",
+    "render",
     "bag2kitti",
     "zed2kitti",
     "calib",
