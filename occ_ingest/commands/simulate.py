@@ -17,6 +17,15 @@ def simulate(
     ] = 0,
     no_images: Annotated[bool, typer.Option("--no-images", help="Skip the front-camera images.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing, different OUT/<seq>.")] = False,
+    edited_frames: Annotated[
+        str | None,
+        typer.Option(
+            "--edited-frames",
+            help="Comma-separated frames to also write as edited-frame ground truth for occ-ingest augment "
+            "(depth, an image with one extra object on the road, its mask, depth and voxels) in "
+            "OUT/<seq>/ground_truth/edited/NNNNNN/.",
+        ),
+    ] = None,
 ) -> int:
     """Simulate an Ouster OS-1-128 drive through a street with 2-5 anomaly objects on the road.
 
@@ -48,6 +57,17 @@ def simulate(
             force=force,
             progress=lambda done, _total: bar.update(task, completed=done),
         )
+    if edited_frames:
+        from occ_ingest.errors import ConfigError
+        from occ_ingest.simulation.edited import write_edited_frames
+
+        try:
+            frames = tuple(int(f) for f in edited_frames.split(",") if f.strip())
+        except ValueError as err:
+            raise ConfigError(
+                f"--edited-frames must be comma-separated frame numbers, got {edited_frames!r}"
+            ) from err
+        write_edited_frames(path, frames, config)
     Console().print(f"wrote {path}")
     return 0
 
