@@ -16,9 +16,9 @@ and the depth are exact per pixel):
                                                         ``all`` (every voxel the solid object touches)
     <seq>/ground_truth/edited/NNNNNN/object.json        shape, extents, centre (LiDAR frame of k), distance
 
-The object (a yawed box or a sphere, 0.6-1.3 m) stands on the road 10-25 m ahead of the camera
-(``distance``), placed where a downward ray hits the road surface and where it is seen by at least
-200 pixels. :func:`pseudo_inverse_depth` makes the monocular "network" pseudo-depth of the tests
+The object (a yawed box of 0.8-1.5 m or a sphere of 0.8-1.4 m) stands on the road 10-25 m ahead of the camera
+(``distance``), placed where a downward ray hits the road surface, where it is seen by at least 200 pixels
+and where nothing hides more than 5 % of it. :func:`pseudo_inverse_depth` makes the monocular "network" pseudo-depth of the tests
 from a true distance map: a nonlinear, monotone distortion with noise, never the truth itself.
 """
 
@@ -91,7 +91,7 @@ def pseudo_inverse_depth(
     scale: float = 4.0,
     shift: float = 0.03,
     gamma: float = 0.7,
-    bias: float = 0.005,
+    bias: float = 0.002,
     noise: float = 0.001,
     field_seed: int = 0,
 ) -> NDArray[np.float32]:
@@ -217,11 +217,11 @@ def _place(
         ground = top[:3] - np.array([0.0, 0.0, float(hit.t[0])])
         yaw = float(rng.uniform(-np.pi, np.pi))
         if rng.random() < 0.5:
-            size = float(rng.uniform(0.6, 1.3))
+            size = float(rng.uniform(0.8, 1.5))
             extents = (size, float(rng.uniform(0.6, 1.0)) * size, float(rng.uniform(0.5, 1.0)) * size)
             shape = "box"
         else:
-            diameter = float(rng.uniform(0.6, 1.2))
+            diameter = float(rng.uniform(0.8, 1.4))
             extents, shape = (diameter, diameter, diameter), "sphere"
         T = np.eye(4)
         c, s = np.cos(yaw), np.sin(yaw)
@@ -233,7 +233,8 @@ def _place(
         view.mesh = obj.mesh()
         view.raycaster = Raycaster(view.mesh)
         obj_rgb, obj_t = view.render_small(T_world_cam)
-        if np.count_nonzero(obj_t < depth) >= _MIN_PIXELS:
+        seen = np.count_nonzero(obj_t < depth)
+        if seen >= _MIN_PIXELS and seen >= 0.95 * np.count_nonzero(np.isfinite(obj_t)):
             return obj, obj_rgb, obj_t
     raise InputError(
         f"no spot on the road {distance[0]:g}-{distance[1]:g} m ahead shows an object to the camera"
@@ -247,3 +248,15 @@ def read_object_voxels(folder: Path) -> tuple[NDArray[np.int64], NDArray[np.int6
         raise InputError(f"{path}: file not found (write it with occ-ingest simulate --edited-frames)")
     with np.load(path) as archive:
         return archive["visible"].astype(np.int64), archive["all"].astype(np.int64)
+
+
+def voxel_iou(a: NDArray[np.integer], b: NDArray[np.integer]) -> float:
+    """IoU of two voxel index sets (K, 3) and (L, 3)."""
+    flat_a, flat_b = (set(grid.flat_index(np.asarray(v).reshape(-1, 3)).tolist()) for v in (a, b))
+    union = len(flat_a | flat_b)
+    return len(flat_a & flat_b) / union if union else 1.0
+
+
+def centroid_error(a: NDArray[np.integer], b: NDArray[np.integer]) -> float:
+    """Distance in metres between the mean voxel centres of two voxel index sets."""
+    return float(np.linalg.norm(grid.voxel_centers(a).mean(axis=0) - grid.voxel_centers(b).mean(axis=0)))

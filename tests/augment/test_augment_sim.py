@@ -1,0 +1,147 @@
+"""occ-ingest augment against simulated ground truth: depth alignment, voxels, carving, check, eval."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.kitti import read_calib
+from occ_ingest import augment as aug
+from occ_ingest.formats import voxels
+from occ_ingest.formats.scan import read_scan
+from occ_ingest.grid import SEMANTIC_KITTI_GRID as GRID
+from occ_ingest.labelmap import downsample_labels
+from occ_ingest.simulation.edited import centroid_error, read_object_voxels, voxel_iou
+from tests.augment.conftest import EDITED_FRAMES, EditedCase
+
+ANOMALY_RAW = 2  # occood / stu label maps: raw 2 = anomaly
+ANOMALY_CLASS = 20  # occood's completion class of raw 2
+
+
+def _placement(case: EditedCase, frame: int, method: aug.Method) -> aug.Placement:
+    import cv2
+
+    calib = read_calib(case.vaa / "1" / "calib.txt")
+    K, T_cam_lidar = aug.camera_of_projection(calib.P0, calib.T_cam_lidar)
+    files = case.inputs[frame]
+    mask = cv2.imread(str(files["mask"]), cv2.IMREAD_GRAYSCALE) > 0
+    scan = read_scan(case.sim / "1" / "velodyne" / f"{frame:06d}.bin")
+    return aug.place_object(
+        scan, K, T_cam_lidar, mask, np.load(files["depth"]), np.load(files["depth_edited"]), GRID, method=method
+    )
+
+
+@pytest.mark.parametrize("frame", EDITED_FRAMES)
+def test_svr_places_the_object_where_the_truth_is(edited_case: EditedCase, frame: int) -> None:
+    info = edited_case.object_info(frame)
+    assert 10.0 <= float(info["distance_m"]) <= 25.0  # type: ignore[arg-type]
+    placed = _placement(edited_case, frame, "svr")
+    truth = np.load(edited_case.truth[frame] / "depth_edited.npy")[placed.pixels[:, 1], placed.pixels[:, 0]]
+    abs_rel = float(np.mean(np.abs(placed.distance - truth) / truth))
+    assert abs_rel <= 0.05
+    visible, _ = read_object_voxels(edited_case.truth[frame])
+    assert voxel_iou(placed.voxels, visible) >= 0.5
+    assert centroid_error(placed.voxels, visible) <= 0.3
+    assert placed.fit.points_used == 2000 and placed.in_mask > 0
+
+
+def test_scale_shift_baseline_runs_and_is_reported(edited_case: EditedCase) -> None:
+    placed = _placement(edited_case, 0, "scale-shift")
+    assert placed.fit.method == "scale-shift"
+    assert placed.fit.abs_rel > _placement(edited_case, 0, "svr").fit.abs_rel  # gamma: not affine in 1/d
+
+
+def _digests(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def augmented(edited_case: EditedCase, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """OUT of a batch run inserting the objects of both edited frames (a CSV, relative paths)."""
+    from occ_ingest.cli import main
+
+    out = tmp_path_factory.mktemp("augmented") / "out"
+    batch = edited_case.vaa.parent / "inputs" / "rows.csv"
+    lines = ["seq,frame,image,mask,depth,depth_edited"]
+    for frame in EDITED_FRAMES:
+        f = edited_case.inputs[frame]
+        rel = [str(Path("..") / Path(f[k]).relative_to(edited_case.vaa.parent)) for k in ("image", "mask")]
+        lines.append(f"1,{frame},{rel[0]},{rel[1]},{f['depth'].name},{f['depth_edited'].name}")
+    batch.write_text("\n".join(lines) + "\n")
+    before = _digests(edited_case.vaa)
+    assert main(["augment", str(edited_case.vaa), "--batch", str(batch), "--out", str(out)]) == 0
+    assert _digests(edited_case.vaa) == before  # the input is never modified
+    return out
+
+
+def test_output_has_the_objects_and_passes_check(edited_case: EditedCase, augmented: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
+    code, _, err = run_cli("check", augmented)
+    assert code == 0, err
+    manifest = json.loads((augmented / "manifest.json").read_text())
+    assert [o["frame"] for o in manifest["objects"]] == list(EDITED_FRAMES)
+    for record in manifest["objects"]:
+        assert record["class"] == "anomaly" and record["raw_id"] == ANOMALY_RAW
+        assert record["voxels"] > 0 and record["mask_area_px"] > 0
+        assert record["depth_fit"]["points_used"] == 2000 and record["depth_fit"]["abs_rel"] < 0.05
+    # The edited image replaced the original; other files are hard links to the input's.
+    image = augmented / "1" / "image" / "port_a_cam_0" / "000000.png"
+    assert image.read_bytes() == edited_case.inputs[0]["image"].read_bytes()
+    assert (augmented / "1" / "calib.txt").stat().st_ino == (edited_case.vaa / "1" / "calib.txt").stat().st_ino
+
+
+@pytest.mark.parametrize("frame", EDITED_FRAMES)
+def test_voxels_targets_and_visibility_of_the_frame(
+    edited_case: EditedCase, augmented: Path, frame: int
+) -> None:
+    stem = f"{frame:06d}"
+    labels_in = voxels.read_voxel_labels(edited_case.vaa / "1" / "voxels" / f"{stem}.label")
+    labels = voxels.read_voxel_labels(augmented / "1" / "voxels" / f"{stem}.label")
+    inserted = np.argwhere((labels == ANOMALY_RAW) & (labels_in != ANOMALY_RAW))
+    visible, _ = read_object_voxels(edited_case.truth[frame])
+    assert voxel_iou(inserted, visible) >= 0.5
+    assert centroid_error(inserted, visible) <= 0.3
+    # No voxel on the camera's rays to the object (the march, default s) stays occupied.
+    calib = read_calib(augmented / "1" / "calib.txt")
+    _, T_cam_lidar = aug.camera_of_projection(calib.P0, calib.T_cam_lidar)
+    on_rays = aug.march_free(inserted, aug.camera_centre(T_cam_lidar), GRID)
+    assert len(on_rays) and not np.any(labels[tuple(on_rays.T)])
+    bin_grid = voxels.read_voxel_bits(augmented / "1" / "voxels" / f"{stem}.bin")
+    assert bin_grid[tuple(inserted.T)].all() and not bin_grid[tuple(on_rays.T)].any()
+    invalid = voxels.read_voxel_bits(augmented / "1" / "voxels" / f"{stem}.invalid")
+    occluded = voxels.read_voxel_bits(augmented / "1" / "voxels" / f"{stem}.occluded")
+    assert not invalid[tuple(inserted.T)].any() and occluded[tuple(inserted.T)].all()
+    target = np.load(augmented / "labels" / "1" / f"{stem}_1_1.npy")
+    assert np.all(target[tuple(inserted.T)] == ANOMALY_CLASS)
+    assert np.all(target[invalid] == 255)
+    for name, factor in (("1_2", 2), ("1_8", 8)):
+        assert np.array_equal(np.load(augmented / "labels" / "1" / f"{stem}_{name}.npy"), downsample_labels(target, factor))
+
+
+def test_eval_sees_the_inserted_objects_as_positives(
+    edited_case: EditedCase, augmented: Path, tmp_path: Path, run_cli
+) -> None:  # type: ignore[no-untyped-def]
+    def positives(gt: Path) -> tuple[int, float]:
+        pred = tmp_path / gt.name / "pred"
+        for path in sorted((gt / "labels" / "1").glob("*_1_1.npy")):
+            target = np.load(path)
+            (pred / "1").mkdir(parents=True, exist_ok=True)
+            np.save(pred / "1" / f"{path.name[:6]}.npy", (target == ANOMALY_CLASS).astype(np.float32))
+        report = tmp_path / f"{gt.name}.json"
+        code, _, err = run_cli("eval", "--gt", gt, "--pred", pred, "--json", report)
+        assert code == 0, err
+        ood = json.loads(report.read_text())["metrics"]["ood"]
+        return int(ood["positives"]), float(ood["auroc"])
+
+    n_in, _ = positives(edited_case.vaa)
+    n_out, auroc = positives(augmented)
+    manifest = json.loads((augmented / "manifest.json").read_text())
+    added = sum(o["voxels"] for o in manifest["objects"])
+    assert n_out >= n_in + 0.9 * added and auroc == 1.0
