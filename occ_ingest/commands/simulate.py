@@ -7,6 +7,16 @@ from typing import Annotated
 
 import typer
 
+from occ_ingest.errors import ConfigError
+
+
+def _parse_frames(text: str | None) -> tuple[int, ...]:
+    """``--edited-frames 0,5`` -> (0, 5)."""
+    try:
+        return tuple(int(f) for f in (text or "").split(",") if f.strip())
+    except ValueError as err:
+        raise ConfigError(f"--edited-frames must be comma-separated frame numbers, got {text!r}") from err
+
 
 def simulate(
     out: Annotated[Path, typer.Option("--out", help="Output root; the sequence goes to OUT/<seq>/.")],
@@ -38,8 +48,13 @@ def simulate(
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from occ_ingest.simulation import SimulationConfig, simulate_sequence
+    from occ_ingest.simulation.edited import write_edited_frames
 
     config = SimulationConfig(scans=scans, seed=seed, images=not no_images)
+    frames = _parse_frames(edited_frames)
+    bad = [f for f in frames if not 0 <= f < scans]
+    if bad:
+        raise ConfigError(f"--edited-frames: frame {bad[0]} is outside the sequence (0..{scans - 1})")
     console = Console(stderr=True)
     with Progress(
         TextColumn("simulating"),
@@ -57,16 +72,7 @@ def simulate(
             force=force,
             progress=lambda done, _total: bar.update(task, completed=done),
         )
-    if edited_frames:
-        from occ_ingest.errors import ConfigError
-        from occ_ingest.simulation.edited import write_edited_frames
-
-        try:
-            frames = tuple(int(f) for f in edited_frames.split(",") if f.strip())
-        except ValueError as err:
-            raise ConfigError(
-                f"--edited-frames must be comma-separated frame numbers, got {edited_frames!r}"
-            ) from err
+    if frames:
         write_edited_frames(path, frames, config)
     Console().print(f"wrote {path}")
     return 0

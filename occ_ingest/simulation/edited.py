@@ -38,7 +38,7 @@ from occ_ingest.augment import voxelize
 from occ_ingest.errors import ConfigError, InputError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID as grid
 from occ_ingest.simulation.camera import CameraRenderer, write_png
-from occ_ingest.simulation.groundtruth import GROUND_TRUTH_DIR
+from occ_ingest.simulation.groundtruth import GROUND_TRUTH_DIR, sample_surface
 from occ_ingest.simulation.mesh import ANOMALY, CLASS_ID, MeshBuilder, SceneMesh, sphere
 from occ_ingest.simulation.raycast import Raycaster
 
@@ -169,7 +169,8 @@ def write_edited_frames(
         on_surface = rays_cam[seen.reshape(-1)] * obj_t[seen][:, None]
         visible = voxelize(on_surface @ T_lidar_k_cam[:3, :3].T + T_lidar_k_cam[:3, 3], grid)
         T_lidar_world = np.linalg.inv(T_world_lidar[k])
-        solid = obj.solid_points()
+        # The solid's lattice and its mesh surface, finely sampled (thin slivers of a voxel too).
+        solid = np.r_[obj.solid_points(), sample_surface(obj.mesh(), 0.01)[0]]
         all_voxels = voxelize(solid @ T_lidar_world[:3, :3].T + T_lidar_world[:3, 3], grid)
         folder = seq_dir / GROUND_TRUTH_DIR / EDITED_DIR / f"{k:06d}"
         atomic.save_npy(folder / "depth.npy", depth.astype(np.float32))

@@ -31,7 +31,14 @@ def _placement(case: EditedCase, frame: int, method: aug.Method) -> aug.Placemen
     mask = cv2.imread(str(files["mask"]), cv2.IMREAD_GRAYSCALE) > 0
     scan = read_scan(case.sim / "1" / "velodyne" / f"{frame:06d}.bin")
     return aug.place_object(
-        scan, K, T_cam_lidar, mask, np.load(files["depth"]), np.load(files["depth_edited"]), GRID, method=method
+        scan,
+        K,
+        T_cam_lidar,
+        mask,
+        np.load(files["depth"]),
+        np.load(files["depth_edited"]),
+        GRID,
+        method=method,
     )
 
 
@@ -94,7 +101,9 @@ def test_output_has_the_objects_and_passes_check(edited_case: EditedCase, augmen
     # The edited image replaced the original; other files are hard links to the input's.
     image = augmented / "1" / "image" / "port_a_cam_0" / "000000.png"
     assert image.read_bytes() == edited_case.inputs[0]["image"].read_bytes()
-    assert (augmented / "1" / "calib.txt").stat().st_ino == (edited_case.vaa / "1" / "calib.txt").stat().st_ino
+    assert (augmented / "1" / "calib.txt").stat().st_ino == (
+        edited_case.vaa / "1" / "calib.txt"
+    ).stat().st_ino
 
 
 @pytest.mark.parametrize("frame", EDITED_FRAMES)
@@ -122,7 +131,9 @@ def test_voxels_targets_and_visibility_of_the_frame(
     assert np.all(target[tuple(inserted.T)] == ANOMALY_CLASS)
     assert np.all(target[invalid] == 255)
     for name, factor in (("1_2", 2), ("1_8", 8)):
-        assert np.array_equal(np.load(augmented / "labels" / "1" / f"{stem}_{name}.npy"), downsample_labels(target, factor))
+        assert np.array_equal(
+            np.load(augmented / "labels" / "1" / f"{stem}_{name}.npy"), downsample_labels(target, factor)
+        )
 
 
 def test_eval_sees_the_inserted_objects_as_positives(
