@@ -23,7 +23,7 @@ of the same insertion; the anomaly voxels are set last.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -102,7 +102,7 @@ class DepthFit:
     median_abs_rel: float
     rmse_m: float
     range_m: tuple[float, float]
-    _model: object
+    _model: Any
     _mean: tuple[float, float]
     _std: tuple[float, float]
 
@@ -112,10 +112,10 @@ class DepthFit:
         x = np.asarray(pseudo, dtype=np.float64).reshape(-1)
         if self.method == "svr":
             z = (x - self._mean[0]) / self._std[0]
-            log_d = self._model.predict(z[:, None]) * self._std[1] + self._mean[1]  # type: ignore[attr-defined]
+            log_d = self._model.predict(z[:, None]) * self._std[1] + self._mean[1]
             out = np.exp(np.asarray(log_d, dtype=np.float64))
         else:
-            a, b = self._model  # type: ignore[misc]
+            a, b = self._model
             inverse = a * x + b
             with np.errstate(divide="ignore"):
                 out = np.where(inverse > 0, 1.0 / np.where(inverse > 0, inverse, 1.0), np.nan)
@@ -163,7 +163,7 @@ def fit_depth(
     std_x = float(np.std(x))
     if not std_x > 1e-9 * max(1.0, float(np.max(np.abs(x)))):
         raise InputError("degenerate depth fit: the pseudo-depth is constant at the projected LiDAR points")
-    model: object
+    model: Any
     if method == "svr":
         from sklearn.svm import SVR
 
@@ -175,7 +175,7 @@ def fit_depth(
         model.fit(((x - mean[0]) / std[0])[:, None], (log_d - mean[1]) / std[1])
     elif method == "scale-shift":
         A = np.stack([x, np.ones_like(x)], axis=1)
-        (a, b), *_ = np.linalg.lstsq(A, 1.0 / d, rcond=None)
+        (a, b) = np.linalg.lstsq(A, 1.0 / d, rcond=None)[0]
         if not a > 0:
             raise InputError(
                 f"degenerate depth fit: scale-shift gives 1/d = {a:.4g} x + {b:.4g}, not increasing in the "

@@ -170,7 +170,8 @@ def scan_path(paths: SequencePaths, frame: int, scans: Path | None) -> Path:
         if (folder / name).is_file():
             return folder / name
     raise InputError(
-        f"{candidates[0] / name}: scan not found (the depth fit needs the frame's LiDAR scan; give --scans DIR)"
+        f"{candidates[0] / name}: scan not found "
+        "(the depth fit needs the frame's LiDAR scan; give --scans DIR)"
     )
 
 
@@ -229,7 +230,8 @@ def read_depth(path: Path) -> NDArray[np.float64]:
 def _require_size(path: Path, shape: tuple[int, ...], expected: tuple[int, int], what: str) -> None:
     if tuple(shape[:2]) != expected:
         raise InputError(
-            f"{path}: {what} is {shape[1]} x {shape[0]}, expected {expected[1]} x {expected[0]} (the image's size)"
+            f"{path}: {what} is {shape[1]} x {shape[0]}, "
+            f"expected {expected[1]} x {expected[0]} (the image's size)"
         )
 
 
@@ -306,7 +308,8 @@ def _class_id(label_map: Any, name: str) -> int:
         if label.lower() == name.strip().lower():
             return int(raw)
     raise ConfigError(
-        f"class {name!r} is not in label map {label_map.name} (names: {', '.join(sorted(label_map.labels.values()))})"
+        f"class {name!r} is not in label map {label_map.name} "
+        f"(names: {', '.join(sorted(label_map.labels.values()))})"
     )
 
 
@@ -599,12 +602,12 @@ def run_augment(
             config=replace(config),
             inputs=inputs,
             conventions={
-                "objects": "one record per inserted object; centroid_lidar_m = mean of its voxel centres in the "
-                "frame's LiDAR frame; depth_fit residuals on the LiDAR points the fit used",
+                "objects": "one record per inserted object; centroid_lidar_m = mean of its voxel centres "
+                "in the frame's LiDAR frame; depth_fit residuals on the LiDAR points the fit used",
                 "voxels": ".label: anomaly voxels = raw_id, voxels on the camera rays before them = 0; "
                 ".bin likewise (set / cleared); .invalid/.occluded: the pipeline's visibility recomputed "
-                "before and after the edit from the frame's and its future scans' origins, and only the voxels "
-                "whose state the edit changes are changed",
+                "before and after the edit from the frame's and its future scans' origins, and only the "
+                "voxels whose state the edit changes are changed",
                 "unchanged files": "copies"
                 if config.copy
                 else "hard links to the input's (copies across file systems)",
@@ -748,9 +751,9 @@ def augment(
     for record in objects:
         fit = record["depth_fit"]
         console.print(
-            f"seq {record['seq']} frame {record['frame']:06d}: {record['voxels']} voxels of {record['class']} "
-            f"at {record['centroid_lidar_m']} m, fit {fit['method']} on {fit['points_used']} points "
-            f"(AbsRel {fit['abs_rel']:.3f})",
+            f"seq {record['seq']} frame {record['frame']:06d}: "
+            f"{record['voxels']} voxels of {record['class']} at {record['centroid_lidar_m']} m, "
+            f"fit {fit['method']} on {fit['points_used']} points (AbsRel {fit['abs_rel']:.3f})",
             highlight=False,
         )
     console.print(f"wrote {out}")

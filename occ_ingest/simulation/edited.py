@@ -16,10 +16,11 @@ and the depth are exact per pixel):
                                                         ``all`` (every voxel the solid object touches)
     <seq>/ground_truth/edited/NNNNNN/object.json        shape, extents, centre (LiDAR frame of k), distance
 
-The object (a yawed box of 0.8-1.5 m or a sphere of 0.8-1.4 m) stands on the road 10-25 m ahead of the camera
-(``distance``), placed where a downward ray hits the road surface, where it is seen by at least 200 pixels
-and where nothing hides more than 5 % of it. :func:`pseudo_inverse_depth` makes the monocular "network" pseudo-depth of the tests
-from a true distance map: a nonlinear, monotone distortion with noise, never the truth itself.
+The object (a yawed box of 0.8-1.5 m or a sphere of 0.8-1.4 m) stands on the road 10-25 m ahead of
+the camera (``distance``), placed where a downward ray hits the road surface, where it is seen by at
+least 200 pixels and where nothing hides more than 5 % of it. :func:`pseudo_inverse_depth` makes the
+monocular "network" pseudo-depth of the tests from a true distance map: a nonlinear, monotone
+distortion with noise, never the truth itself.
 """
 
 from __future__ import annotations

@@ -56,7 +56,7 @@ CASES: dict[str, tuple[Callable[[EditedCase, Path], dict[str, Path]], str]] = {
     ),
     "NaN depth": (lambda c, t: _depth_like(c, t, _set(np.nan)), "1 NaN/inf value(s)"),
     "negative depth": (lambda c, t: _depth_like(c, t, _set(-1.0)), "1 negative value(s)"),
-    "constant depth": (lambda c, t: _depth_like(c, t, lambda d: np.ones_like(d)), "degenerate depth fit"),
+    "constant depth": (lambda c, t: _depth_like(c, t, np.ones_like), "degenerate depth fit"),
 }
 
 
