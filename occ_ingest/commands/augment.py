@@ -19,7 +19,7 @@ import json
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -127,11 +127,16 @@ class SequencePaths:
 
 
 def sequence_paths(dataset: Path, seq: str) -> SequencePaths:
-    """The sequence ``seq`` of a VAA-STU (``<seq>/``) or SemanticKITTI (``sequences/<seq>/``) root."""
+    """The sequence ``seq`` of a VAA-STU (``<seq>/``) or SemanticKITTI (``sequences/<seq>/``) root,
+    with ``voxels/`` or completion targets in ``labels/<seq>/``."""
+    labels = dataset / "labels" / seq
     for rel in (Path("sequences") / seq, Path(seq)):
-        if (dataset / rel / "voxels").is_dir():
-            return SequencePaths(seq, dataset / rel, dataset / "labels" / seq, rel, Path("labels") / seq)
-    raise InputError(f"{dataset}: no sequence {seq!r} with voxels/ (looked in {seq}/ and sequences/{seq}/)")
+        if (dataset / rel / "voxels").is_dir() or ((dataset / rel).is_dir() and labels.is_dir()):
+            return SequencePaths(seq, dataset / rel, labels, rel, Path("labels") / seq)
+    raise InputError(
+        f"{dataset}: no sequence {seq!r} with voxels/ or labels/{seq}/ "
+        f"(looked in {seq}/ and sequences/{seq}/)"
+    )
 
 
 def _manifest_config(seq_dir: Path) -> dict[str, Any]:
@@ -290,8 +295,8 @@ class FrameEdit:
 
     paths: SequencePaths
     frame: int
-    labels: NDArray[np.uint16]
-    invalid: NDArray[np.bool_]
+    labels: NDArray[np.uint16] | None
+    invalid: NDArray[np.bool_] | None
     occluded: NDArray[np.bool_] | None
     occupied_bin: NDArray[np.bool_] | None
     image_src: Path
@@ -321,11 +326,13 @@ def insert_object(
     scan: NDArray[np.floating],
     K: NDArray[np.float64],
     T_cam_lidar: NDArray[np.float64],
-    labels: NDArray[np.uint16],
+    labels: NDArray[Any],
     occupied_bin: NDArray[np.bool_] | None,
-    raw_id: int,
+    value: int,
 ) -> dict[str, Any]:
-    """Phases 2 and 3 for one row, on ``labels`` (and ``occupied_bin``) in place; returns its record."""
+    """Phases 2 and 3 for one row on ``labels`` (raw ids of ``.label``, or the classes of a 1_1
+    target) and ``occupied_bin`` in place: the object's voxels get ``value``, the voxels on the
+    camera rays before them 0. Returns the row's record."""
     from occ_ingest import augment as aug
     from occ_ingest.grid import SEMANTIC_KITTI_GRID as grid
 
@@ -358,7 +365,7 @@ def insert_object(
     free = aug.march_free(anomaly, aug.camera_centre(T_cam_lidar), grid, config.step_scale)
     cleared = int(np.count_nonzero(labels[tuple(free.T)]))
     labels[tuple(free.T)] = 0
-    labels[tuple(anomaly.T)] = raw_id
+    labels[tuple(anomaly.T)] = value
     if occupied_bin is not None:
         occupied_bin[tuple(free.T)] = False
         occupied_bin[tuple(anomaly.T)] = True
@@ -367,7 +374,6 @@ def insert_object(
         "seq": row.seq,
         "frame": row.frame,
         "class": config.class_name if row.class_name is None else row.class_name,
-        "raw_id": raw_id,
         "image": str(row.image),
         "mask": str(row.mask),
         "mask_area_px": int(np.count_nonzero(mask)),
@@ -394,69 +400,47 @@ def insert_object(
     }
 
 
-def augment_frame(
-    paths: SequencePaths, frame: int, rows: list[AugmentRow], config: AugmentConfig
-) -> FrameEdit:
-    """Read one frame, insert its rows' objects in order, recompute visibility and the targets."""
-    from calib.kitti import read_calib
+def _read_target(path: Path, dims: tuple[int, int, int]) -> NDArray[np.float32]:
+    """A ``*_1_1.npy`` completion target as float32 (X, Y, Z)."""
+    try:
+        array = np.load(path, allow_pickle=False)
+    except (ValueError, OSError) as err:
+        raise FormatError(f"{path}: not a readable .npy file ({err})") from err
+    if array.shape != dims:
+        raise FormatError(f"{path}: shape {array.shape}, expected {dims}")
+    return array.astype(np.float32)
+
+
+def _visibility_and_target(
+    paths: SequencePaths,
+    frame: int,
+    labels0: NDArray[np.uint16],
+    bin0: NDArray[np.bool_] | None,
+    labels: NDArray[np.uint16],
+    occupied_bin: NDArray[np.bool_] | None,
+    T_cam_lidar: NDArray[np.float64],
+    manifest: dict[str, Any],
+    config: AugmentConfig,
+    label_map: Any,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_] | None, NDArray[np.float32], int]:
+    """New ``.invalid``, ``.occluded`` (None without the input file), the 1_1 target and the number
+    of sensor origins: the pipeline's visibility of the grid before and after the edit from the same
+    origins; only the voxels whose state the edit changes are changed, so the rest keeps the input's
+    values exactly."""
     from occ_ingest import augment as aug
     from occ_ingest.formats import voxels
     from occ_ingest.formats.poses import read_poses
-    from occ_ingest.formats.scan import read_scan
     from occ_ingest.grid import SEMANTIC_KITTI_GRID as grid
-    from occ_ingest.labelmap import downsample_labels, load_label_map, remap_completion
+    from occ_ingest.labelmap import remap_completion
     from occ_ingest.visibility import occluded_and_invalid
 
     stem = paths.seq_dir / "voxels" / f"{frame:06d}"
-    if not stem.with_suffix(".label").is_file():
-        raise InputError(
-            f"{stem.with_suffix('.label')}: frame {frame:06d} is not in the dataset (no voxel labels)"
-        )
-    labels0 = voxels.read_voxel_labels(stem.with_suffix(".label"), grid)
     invalid0 = voxels.read_voxel_bits(stem.with_suffix(".invalid"), grid)
-    occluded0 = (
-        voxels.read_voxel_bits(stem.with_suffix(".occluded"), grid)
-        if stem.with_suffix(".occluded").is_file()
-        else None
-    )
-    bin0 = (
-        voxels.read_voxel_bits(stem.with_suffix(".bin"), grid) if stem.with_suffix(".bin").is_file() else None
-    )
-    image, key = image_path(paths, frame)
-    from occ_ingest import imagecodec
-
-    size = imagecodec.image_size(image.read_bytes())
-    calib = read_calib(paths.seq_dir / "calib.txt")
-    if key not in calib.projections:
-        raise InputError(f"{paths.seq_dir / 'calib.txt'}: no {key} line for the images of {image.parent}")
-    K, T_cam_lidar = aug.camera_of_projection(calib.projections[key], calib.T_cam_lidar)
-    scan = read_scan(scan_path(paths, frame, config.scans))
-    manifest = _manifest_config(paths.seq_dir)
-    label_map = load_label_map(config.label_map or manifest.get("label_map") or "occood")
-    labels = labels0.copy()
-    occupied_bin = None if bin0 is None else bin0.copy()
-    objects = []
-    for row in rows:
-        raw_id = _class_id(label_map, row.class_name or config.class_name)
-        objects.append(
-            insert_object(
-                row,
-                config,
-                image_size=size,
-                scan=scan,
-                K=K,
-                T_cam_lidar=T_cam_lidar,
-                labels=labels,
-                occupied_bin=occupied_bin,
-                raw_id=raw_id,
-            )
-        )
-    # Visibility of the grid before and after the edit from the same origins; only the voxels whose
-    # state the edit changes are changed, so the rest keeps the input's values exactly.
+    occluded_path = stem.with_suffix(".occluded")
+    occluded0 = voxels.read_voxel_bits(occluded_path, grid) if occluded_path.is_file() else None
     future = config.future if config.future is not None else int(manifest.get("future", DEFAULT_FUTURE))
     if (paths.seq_dir / "poses.txt").is_file():
-        Tr = calib.T_cam_lidar
-        poses = np.linalg.inv(Tr) @ read_poses(paths.seq_dir / "poses.txt") @ Tr
+        poses = np.linalg.inv(T_cam_lidar) @ read_poses(paths.seq_dir / "poses.txt") @ T_cam_lidar
         origins = aug.future_origins(poses, frame, future)
     else:
         origins = np.zeros((1, 3))
@@ -467,7 +451,80 @@ def augment_frame(
     occ_a, inv_a = occluded_and_invalid(after, origins, grid, mode)
     invalid = np.where(inv_a != inv_b, inv_a, invalid0)
     occluded = None if occluded0 is None else np.where(occ_a != occ_b, occ_a, occluded0)
-    target = remap_completion(labels, invalid, label_map)
+    return invalid, occluded, remap_completion(labels, invalid, label_map), len(origins)
+
+
+def augment_frame(
+    paths: SequencePaths, frame: int, rows: list[AugmentRow], config: AugmentConfig
+) -> FrameEdit:
+    """Read one frame, insert its rows' objects in order, recompute visibility and the targets.
+
+    A frame with ``voxels/NNNNNN.label`` is edited there (and its targets remade from it); a frame
+    with only ``labels/<seq>/NNNNNN_1_1.npy`` is edited in that grid directly (README).
+    """
+    from calib.kitti import read_calib
+    from occ_ingest import augment as aug
+    from occ_ingest import imagecodec
+    from occ_ingest.formats import voxels
+    from occ_ingest.formats.scan import read_scan
+    from occ_ingest.grid import SEMANTIC_KITTI_GRID as grid
+    from occ_ingest.labelmap import IGNORE_LABEL, downsample_labels, load_label_map
+
+    stem = paths.seq_dir / "voxels" / f"{frame:06d}"
+    target_path = paths.labels_dir / f"{frame:06d}_1_1.npy"
+    voxel_mode = stem.with_suffix(".label").is_file()
+    if not voxel_mode and not target_path.is_file():
+        raise InputError(
+            f"{stem.with_suffix('.label')}: frame {frame:06d} is not in the dataset "
+            f"(no voxel labels, no {target_path.name})"
+        )
+    image, key = image_path(paths, frame)
+    size = imagecodec.image_size(image.read_bytes())
+    calib = read_calib(paths.seq_dir / "calib.txt")
+    if key not in calib.projections:
+        raise InputError(f"{paths.seq_dir / 'calib.txt'}: no {key} line for the images of {image.parent}")
+    K, T_cam_lidar = aug.camera_of_projection(calib.projections[key], calib.T_cam_lidar)
+    scan = read_scan(scan_path(paths, frame, config.scans))
+    manifest = _manifest_config(paths.seq_dir)
+    label_map = load_label_map(config.label_map or manifest.get("label_map") or "occood")
+    lut = label_map.completion_lut()
+    if voxel_mode:
+        labels0 = voxels.read_voxel_labels(stem.with_suffix(".label"), grid)
+        bin_path = stem.with_suffix(".bin")
+        bin0 = voxels.read_voxel_bits(bin_path, grid) if bin_path.is_file() else None
+        values = labels0.copy()
+    else:
+        values = _read_target(target_path, grid.dims)
+        bin0 = None
+    occupied_bin = None if bin0 is None else bin0.copy()
+    objects = []
+    for row in rows:
+        raw_id = _class_id(label_map, row.class_name or config.class_name)
+        if not voxel_mode and lut[raw_id] in (0, IGNORE_LABEL):
+            raise ConfigError(f"class raw id {raw_id} is empty or ignored in label map {label_map.name}")
+        objects.append(
+            insert_object(
+                row,
+                config,
+                image_size=size,
+                scan=scan,
+                K=K,
+                T_cam_lidar=T_cam_lidar,
+                labels=values,
+                occupied_bin=occupied_bin,
+                value=raw_id if voxel_mode else int(lut[raw_id]),
+            )
+        )
+        objects[-1]["raw_id"] = raw_id
+    invalid: NDArray[np.bool_] | None = None
+    occluded: NDArray[np.bool_] | None = None
+    labels: NDArray[np.uint16] | None = None
+    target, n_origins = values, 0
+    if voxel_mode:
+        invalid, occluded, target, n_origins = _visibility_and_target(
+            paths, frame, labels0, bin0, values, occupied_bin, calib.T_cam_lidar, manifest, config, label_map
+        )
+        labels = values
     targets: dict[str, NDArray[Any]] = {"1_1": target}
     scales = {"1_2": 2, "1_8": 8}
     if any(paths.labels_dir.glob("*_1_4.npy")):
@@ -476,8 +533,7 @@ def augment_frame(
         targets[name] = downsample_labels(target, factor)
     for record in objects:
         record["label_map"] = label_map.name
-        record["visibility_origins"] = len(origins)
-        record["invalid_changed"] = int(np.count_nonzero(invalid != invalid0))
+        record["visibility_origins"] = n_origins
     return FrameEdit(
         paths=paths,
         frame=frame,
@@ -529,12 +585,15 @@ def _write_frame(root: Path, dataset: Path, edit: FrameEdit) -> None:
     from occ_ingest.formats import voxels
 
     stem = root / edit.paths.rel_seq / "voxels" / f"{edit.frame:06d}"
-    voxels.write_voxel_bits(stem.with_suffix(".invalid"), edit.invalid)
-    if edit.occluded is not None:
-        voxels.write_voxel_bits(stem.with_suffix(".occluded"), edit.occluded)
-    if edit.occupied_bin is not None:
-        voxels.write_voxel_bits(stem.with_suffix(".bin"), edit.occupied_bin)
-    voxels.write_voxel_labels(stem.with_suffix(".label"), edit.labels)
+    for suffix, bits in (
+        (".invalid", edit.invalid),
+        (".occluded", edit.occluded),
+        (".bin", edit.occupied_bin),
+    ):
+        if bits is not None:
+            voxels.write_voxel_bits(stem.with_suffix(suffix), bits)
+    if edit.labels is not None:  # written last, as occ-ingest stu does (a frame is complete with it)
+        voxels.write_voxel_labels(stem.with_suffix(".label"), edit.labels)
     for name, array in edit.targets.items():
         atomic.save_npy(root / edit.paths.rel_labels / f"{edit.frame:06d}_{name}.npy", array)
     data = edit.image_src.read_bytes()
@@ -599,7 +658,7 @@ def run_augment(
         write_manifest(
             tmp / "manifest.json",
             command="augment",
-            config=replace(config),
+            config=config,
             inputs=inputs,
             conventions={
                 "objects": "one record per inserted object; centroid_lidar_m = mean of its voxel centres "

@@ -78,3 +78,24 @@ def test_semantickitti_layout(edited_case: EditedCase, tmp_path: Path, run_cli) 
     assert manifest["objects"][0]["visibility_origins"] == 1
     code, _, err = run_cli("check", out)
     assert code == 0, err
+
+
+def test_dataset_with_completion_targets_only(edited_case: EditedCase, tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
+    """No voxels/: the object goes into labels/<seq>/NNNNNN_1_1.npy directly (class 20 of occood)."""
+    data = tmp_path / "targets-only"
+    shutil.copytree(edited_case.vaa, data)
+    shutil.rmtree(data / "1" / "voxels")
+    out = tmp_path / "out"
+    args = [data, *edited_case.args(0), "--scans", edited_case.sim / "1" / "velodyne", "--out", out]
+    code, _, err = run_cli("augment", *args)
+    assert code == 0, err
+    before, after = (
+        np.load(data / "labels" / "1" / "000000_1_1.npy"),
+        np.load(out / "labels" / "1" / "000000_1_1.npy"),
+    )
+    inserted = (after == 20) & (before != 20)
+    assert inserted.sum() == json.loads((out / "manifest.json").read_text())["objects"][0]["voxels"]
+    assert np.count_nonzero((before != 0) & (after == 0)) > 0  # voxels on the camera rays freed
+    assert not (out / "1" / "voxels").exists()
+    for name, shape in (("1_2", (128, 128, 16)), ("1_8", (32, 32, 4))):
+        assert np.load(out / "labels" / "1" / f"000000_{name}.npy").shape == shape
