@@ -240,7 +240,7 @@ def _require_size(path: Path, shape: tuple[int, ...], expected: tuple[int, int],
         )
 
 
-def read_rows(path: Path, config: AugmentConfig) -> list[AugmentRow]:
+def read_rows(path: Path) -> list[AugmentRow]:
     """Rows of a batch file: CSV with a header or JSON list of objects, keys ``seq, frame, image,
     mask, depth, depth_edited`` and optional ``class, depth_kind, method``; relative paths are taken
     from the batch file's folder."""
@@ -783,7 +783,7 @@ def augment(
             raise ConfigError(
                 "--batch replaces --seq/--frame/--image/--mask/--depth/--depth-edited; give one or the other"
             )
-        rows = read_rows(batch, config)
+        rows = read_rows(batch)
     else:
         names = ("--seq", "--frame", "--image", "--mask", "--depth", "--depth-edited")
         missing = [n for n, v in zip(names, single, strict=True) if v is None]
