@@ -730,7 +730,8 @@ def augment(
         int, typer.Option("--samples", help="LiDAR points the depth fit uses at most.")
     ] = DEFAULT_SAMPLES,
     step_scale: Annotated[
-        float, typer.Option("--step-scale", help="s: ray-march samples per voxel edge (step 1/s voxel).")
+        float,
+        typer.Option("--step-scale", help="s: ray-march samples per voxel edge (step 1/s voxel = 0.2/s m)."),
     ] = DEFAULT_STEP_SCALE,
     scans: Annotated[
         Path | None,

@@ -99,3 +99,19 @@ def test_dataset_with_completion_targets_only(edited_case: EditedCase, tmp_path:
     assert not (out / "1" / "voxels").exists()
     for name, shape in (("1_2", (128, 128, 16)), ("1_8", (32, 32, 4))):
         assert np.load(out / "labels" / "1" / f"000000_{name}.npy").shape == shape
+
+
+def test_json_batch_with_16_bit_png_depth(edited_case: EditedCase, tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
+    """Depth Anything style 16-bit PNG maps (relative inverse depth scaled to 0..65535), per-row class."""
+    files = edited_case.inputs[5]
+    row = {"seq": "1", "frame": 5, "image": str(files["image"]), "mask": str(files["mask"]), "class": "2"}
+    for key in ("depth", "depth_edited"):
+        pseudo = np.load(files[key])
+        cv2.imwrite(str(tmp_path / f"{key}.png"), np.round(pseudo / pseudo.max() * 65535).astype(np.uint16))
+        row[key] = f"{key}.png"  # relative to the batch file
+    (tmp_path / "rows.json").write_text(json.dumps([row]))
+    out = tmp_path / "out"
+    code, _, err = run_cli("augment", edited_case.vaa, "--batch", tmp_path / "rows.json", "--out", out)
+    assert code == 0, err
+    record = json.loads((out / "manifest.json").read_text())["objects"][0]
+    assert record["frame"] == 5 and record["raw_id"] == 2 and record["depth_fit"]["abs_rel"] < 0.05
