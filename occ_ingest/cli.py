@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "zed2kitti",
     "calib",
     "eval",
+    "augment",
 )
 
 app = typer.Typer(

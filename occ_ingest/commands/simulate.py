@@ -7,6 +7,16 @@ from typing import Annotated
 
 import typer
 
+from occ_ingest.errors import ConfigError
+
+
+def _parse_frames(text: str | None) -> tuple[int, ...]:
+    """``--edited-frames 0,5`` -> (0, 5)."""
+    try:
+        return tuple(int(f) for f in (text or "").split(",") if f.strip())
+    except ValueError as err:
+        raise ConfigError(f"--edited-frames must be comma-separated frame numbers, got {text!r}") from err
+
 
 def simulate(
     out: Annotated[Path, typer.Option("--out", help="Output root; the sequence goes to OUT/<seq>/.")],
@@ -17,6 +27,15 @@ def simulate(
     ] = 0,
     no_images: Annotated[bool, typer.Option("--no-images", help="Skip the front-camera images.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing, different OUT/<seq>.")] = False,
+    edited_frames: Annotated[
+        str | None,
+        typer.Option(
+            "--edited-frames",
+            help="Comma-separated frames to also write as edited-frame ground truth for occ-ingest augment "
+            "(depth, an image with one extra object on the road, its mask, depth and voxels) in "
+            "OUT/<seq>/ground_truth/edited/NNNNNN/.",
+        ),
+    ] = None,
 ) -> int:
     """Simulate an Ouster OS-1-128 drive through a street with 2-5 anomaly objects on the road.
 
@@ -29,8 +48,13 @@ def simulate(
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from occ_ingest.simulation import SimulationConfig, simulate_sequence
+    from occ_ingest.simulation.edited import write_edited_frames
 
     config = SimulationConfig(scans=scans, seed=seed, images=not no_images)
+    frames = _parse_frames(edited_frames)
+    bad = [f for f in frames if not 0 <= f < scans]
+    if bad:
+        raise ConfigError(f"--edited-frames: frame {bad[0]} is outside the sequence (0..{scans - 1})")
     console = Console(stderr=True)
     with Progress(
         TextColumn("simulating"),
@@ -48,6 +72,8 @@ def simulate(
             force=force,
             progress=lambda done, _total: bar.update(task, completed=done),
         )
+    if frames:
+        write_edited_frames(path, frames, config)
     Console().print(f"wrote {path}")
     return 0
 
