@@ -4,7 +4,15 @@ Sections ``[LEFT_CAM_<RES>]`` / ``[RIGHT_CAM_<RES>]`` hold ``fx fy cx cy k1 k2 p
 optional ``[LEFT_DISTO]`` / ``[RIGHT_DISTO]`` hold the resolution-independent distortion of newer
 files: k1..k6, p1, p2 (OpenCV rational model) or k1..k4 (fisheye). ``[STEREO]`` has ``Baseline``,
 ``TY``, ``TZ`` in millimetres and per resolution ``RX_<RES>``, ``CV_<RES>``, ``RZ_<RES>`` (Rodrigues
-vector, radians). As Stereolabs' own calibration tool writes it (Baseline = -T_x, TY = T_y,
+vector, radians).
+
+Layouts the ZED tools have written, all accepted: first-generation files with ``BaseLine`` and no
+``TY`` / ``TZ`` (read as 0), ``key = value`` with spaces, ``TY_<RES>`` / ``TZ_<RES>`` per resolution
+(preferred over ``TY`` / ``TZ`` for that resolution), resolution sections without distortion keys
+(0; newer files keep it in ``*_DISTO``), lower-case resolution names (``[LEFT_CAM_4k]``), and the
+sections of the ZED 2 / 2i / Mini (2K, FHD, HD, VGA) and ZED X / X Mini / X One (FHD1200, HD1200,
+HD1536, SVGA, QHDPLUS, 4K). Key names are case-insensitive. As Stereolabs' own calibration tool
+writes it (Baseline = -T_x, TY = T_y,
 TZ = T_z, RX/CV/RZ = Rodrigues(R) of OpenCV stereoCalibrate, X_right = R X_left + T), we read
 T = [-Baseline, TY, TZ] / 1000 m and R = Rodrigues([RX, CV, RZ]), so a ZED has T_x ~ -0.12 m.
 """
@@ -37,6 +45,7 @@ ZED_RESOLUTIONS: dict[str, tuple[int, int]] = {
     "FHD1200": (1920, 1200),
     "SVGA": (960, 600),
     "HD1200": (1920, 1200),
+    "HD1536": (1920, 1536),
     "QHDPLUS": (3200, 1800),
     "4K": (3840, 2160),
 }
@@ -74,6 +83,11 @@ def _float(section: Mapping[str, str], key: str, where: str) -> float:
         raise FormatError(f"{where}: {key} = {section[key]!r} is not a number") from err
 
 
+def _float_or(section: Mapping[str, str], key: str, default: float, where: str) -> float:
+    """``section[key]`` as a float, ``default`` when the key is absent."""
+    return _float(section, key, where) if key in section else default
+
+
 def _disto(parser: configparser.ConfigParser, side: str, where: str) -> tuple[F64, str] | None:
     name = f"{side}_DISTO"
     if not parser.has_section(name):
@@ -105,37 +119,42 @@ def read_zed_conf(path: Path, distortion: Literal["auto", "section"] = "auto") -
         raise FormatError(f"{path}: no [STEREO] section (expected a ZED SN<serial>.conf)")
     stereo = parser["STEREO"]
     where = f"{path} [STEREO]"
-    t = np.array(
-        [-_float(stereo, "baseline", where), _float(stereo, "ty", where), _float(stereo, "tz", where)]
-    )
-    t /= 1000.0
+    baseline_mm = _float(stereo, "baseline", where)
     disto = {side: _disto(parser, side, str(path)) for side in ("LEFT", "RIGHT")}
+    # Section names compared upper-case: Stereolabs' own tool writes [LEFT_CAM_4k].
+    sections = {name.upper(): name for name in parser.sections()}
     out: dict[str, ZedStereo] = {}
-    for section in parser.sections():
+    for section in sections:
         if not section.startswith("LEFT_CAM_"):
             continue
         res = section.removeprefix("LEFT_CAM_")
         if res not in ZED_RESOLUTIONS:
             continue
-        if not parser.has_section(f"RIGHT_CAM_{res}"):
-            raise FormatError(f"{path}: [{section}] has no matching [RIGHT_CAM_{res}]")
+        if f"RIGHT_CAM_{res}" not in sections:
+            raise FormatError(f"{path}: [{sections[section]}] has no matching [RIGHT_CAM_{res}]")
         cams = []
         for side in ("LEFT", "RIGHT"):
-            sec = parser[f"{side}_CAM_{res}"]
-            w = f"{path} [{side}_CAM_{res}]"
+            name = sections[f"{side}_CAM_{res}"]
+            sec = parser[name]
+            w = f"{path} [{name}]"
             fx, fy, cx, cy = (_float(sec, k, w) for k in ("fx", "fy", "cx", "cy"))
             K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
             side_disto = disto[side]
             if distortion == "auto" and side_disto is not None:
                 D, model = side_disto
             else:
-                D = np.array([float(sec.get(k, "0")) for k in ("k1", "k2", "p1", "p2", "k3")])
+                D = np.array([_float_or(sec, k, 0.0, w) for k in ("k1", "k2", "p1", "p2", "k3")])
                 model = "pinhole"
             width, height = ZED_RESOLUTIONS[res]
             try:
                 cams.append(CameraModel(width=width, height=height, K=K, D=D, model=model))  # type: ignore[arg-type]
             except CalibrationError as err:
                 raise CalibrationError(f"{w}: {err}") from err
+        ty, tz = (
+            _float_or(stereo, f"{key}_{res}".lower(), _float_or(stereo, key, 0.0, where), where)
+            for key in ("ty", "tz")
+        )
+        t = np.array([-baseline_mm, ty, tz]) / 1000.0
         rvec = np.array([_float(stereo, f"{k}_{res}".lower(), where) for k in ("RX", "CV", "RZ")])
         R = _opencv.rodrigues_to_matrix(rvec)
         out[res] = ZedStereo(left=cams[0], right=cams[1], T_right_left=make_T(R, t))
