@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -20,7 +21,7 @@ from occ_ingest.errors import ConfigError, FormatError, InputError
 
 IGNORE_LABEL = 255
 EMPTY_LABEL = 0
-BUILTIN_MAPS = ("occood", "stu")
+BUILTIN_MAPS = ("occood", "stu", "semantic-kitti")
 
 
 @dataclass(frozen=True)
@@ -76,9 +77,7 @@ class LabelMap:
         return lut.astype(np.uint8)
 
 
-def _parse(data: object, source: str, name: str) -> LabelMap:
-    if not isinstance(data, dict):
-        raise FormatError(f"{source}: a label map must be a YAML mapping")
+def _parse(data: dict[str, Any], source: str, name: str) -> LabelMap:
     for key in ("labels", "learning_map", "learning_map_inv"):
         if not isinstance(data.get(key), dict):
             raise FormatError(f"{source}: missing mapping '{key}' (SemanticKITTI label-map style)")
@@ -98,20 +97,61 @@ def _parse(data: object, source: str, name: str) -> LabelMap:
         raise FormatError(f"{source}: label map entries must be integers ({err})") from err
 
 
-def load_label_map(name_or_path: str | Path) -> LabelMap:
-    """Load a built-in map by name (``occood``, ``stu``) or a SemanticKITTI-style YAML file."""
+def read_label_map_document(name_or_path: str | Path) -> tuple[dict[str, Any], str, str]:
+    """The YAML mapping of a built-in map (``occood``, ``stu``, ``semantic-kitti``) or a file, with
+    a description of its source and its default name: (document, source, name)."""
     text_name = str(name_or_path)
     if text_name in BUILTIN_MAPS:
         text = resources.files("occ_ingest").joinpath(f"label_maps/{text_name}.yaml").read_text()
-        return _parse(yaml.safe_load(text), f"built-in label map {text_name}", text_name)
-    path = Path(name_or_path)
-    if not path.is_file():
-        raise InputError(f"{path}: label map not found (built-in names: {', '.join(BUILTIN_MAPS)})")
+        source, name = f"built-in label map {text_name}", text_name
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise InputError(f"{path}: label map not found (built-in names: {', '.join(BUILTIN_MAPS)})")
+        text, source, name = path.read_text(), str(path), path.stem
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(text)
     except yaml.YAMLError as err:
-        raise FormatError(f"{path}: not valid YAML ({err})") from err
-    return _parse(data, str(path), path.stem)
+        raise FormatError(f"{source}: not valid YAML ({err})") from err
+    if not isinstance(data, dict):
+        raise FormatError(f"{source}: a label map must be a YAML mapping")
+    return data, source, name
+
+
+def load_label_map(name_or_path: str | Path) -> LabelMap:
+    """Load a built-in map by name (``occood``, ``stu``, ``semantic-kitti``) or a SemanticKITTI-style
+    YAML file."""
+    return _parse(*read_label_map_document(name_or_path))
+
+
+def datacfg_problems(document: dict[str, Any]) -> list[str]:
+    """Why a label-map document would fail as semantic-kitti-api's ``--datacfg`` (empty: it works).
+
+    That API sizes its class tables by ``len(learning_map_inv)`` (so classes must be numbered
+    0..N-1 and every class of ``learning_map`` other than 255 be below N), names class i by
+    ``labels[learning_map_inv[i]]`` and reads the sequences of ``split[<split>]``.
+    """
+    problems = []
+    inv = {int(k): int(v) for k, v in (document.get("learning_map_inv") or {}).items()}
+    labels = {int(k) for k in (document.get("labels") or {})}
+    n = len(inv)
+    if sorted(inv) != list(range(n)):
+        problems.append(f"learning_map_inv classes {sorted(inv)} are not numbered 0..{n - 1}")
+    classes = {int(v) for v in (document.get("learning_map") or {}).values()} - {IGNORE_LABEL}
+    beyond = sorted(c for c in classes if c >= n)
+    if beyond:
+        problems.append(f"learning_map uses classes {beyond} >= len(learning_map_inv) = {n}")
+    unnamed = sorted(raw for raw in inv.values() if raw not in labels)
+    if unnamed:
+        problems.append(f"learning_map_inv raw ids {unnamed} have no entry in labels")
+    split = document.get("split")
+    if not isinstance(split, dict) or not all(
+        isinstance(split.get(k), list) for k in ("train", "valid", "test")
+    ):
+        problems.append("no split with train, valid and test lists")
+    if not isinstance(document.get("learning_ignore"), dict):
+        problems.append("no learning_ignore mapping")
+    return problems
 
 
 def remap_completion(

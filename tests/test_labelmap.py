@@ -74,3 +74,40 @@ def test_downsample_ignores_values_outside_0_255() -> None:
     assert downsample_labels(block, 2).item() == 7  # 300 is no class; 7 is the only one
     block = np.full((2, 2, 2), 300, dtype=np.uint16)
     assert downsample_labels(block, 2).item() == 255  # nothing counted: 0 empty vs 0 ignored -> 255
+
+
+def test_semantic_kitti_map() -> None:
+    sk = load_label_map("semantic-kitti")
+    lut = sk.completion_lut()
+    # raw -> class of SemanticKITTI's table; outlier / other-structure / other-object -> ignored
+    raw = [0, 1, 10, 13, 40, 52, 60, 81, 99, 252, 259]
+    assert lut[raw].tolist() == [0, 255, 1, 5, 9, 255, 9, 19, 255, 1, 5]
+    assert sorted(sk.learning_map_inv) == list(range(20)) and sk.learning_map_inv[19] == 81
+    names = sk.class_names()
+    assert names[1] == "car" and names[9] == "road" and names[19] == "traffic-sign"
+    assert sk.class_colors_rgb()[1] == (100, 150, 245)  # BGR [245, 150, 100] in the yaml
+    # OccOoD's space is SemanticKITTI's plus the anomaly class 20
+    occood = load_label_map("occood")
+    assert {c: n for c, n in occood.class_names().items() if c < 20} == {
+        c: n for c, n in names.items() if c < 20
+    }
+    assert occood.class_names()[20] == "anomaly"
+
+
+@pytest.mark.parametrize("name", ["semantic-kitti", "occood", "stu"])
+def test_builtin_maps_work_as_datacfg(name: str) -> None:
+    from occ_ingest.labelmap import datacfg_problems, read_label_map_document
+
+    document, _, _ = read_label_map_document(name)
+    assert datacfg_problems(document) == []
+
+
+def test_datacfg_problems_of_a_sparse_map() -> None:
+    from occ_ingest.labelmap import datacfg_problems
+
+    # the occood map as it was: anomaly class 20 with 2 learning_map_inv entries, no split
+    old = {"labels": {0: "u", 2: "a"}, "learning_map": {0: 0, 1: 0, 2: 20}, "learning_map_inv": {0: 0, 20: 2}}
+    problems = datacfg_problems(old)
+    assert problems[0] == "learning_map_inv classes [0, 20] are not numbered 0..1"
+    assert "learning_map uses classes [20] >= len(learning_map_inv) = 2" in problems
+    assert "no split with train, valid and test lists" in problems

@@ -95,7 +95,8 @@ def stu(
     label_map: Annotated[
         str,
         typer.Option(
-            help="Label map for labels/*_1_X.npy: occood, stu or a YAML path.", rich_help_panel=PANEL_IO
+            help="Label map for labels/*_1_X.npy: occood, stu, semantic-kitti or a YAML path.",
+            rich_help_panel=PANEL_IO,
         ),
     ] = "occood",
     visibility: Annotated[

@@ -25,3 +25,8 @@ learning_ignore:
 # occ-ingest extension: class of raw ids missing from learning_map.
 default_class: 1
 anomaly_classes: [2]
+# semantic-kitti-api --datacfg: every class 0..2 has a learning_map_inv entry; split as OccOoD's STU.
+split:  # sequence numbers (semantic-kitti-api formats them as %02d)
+  train: []
+  valid: [125, 144, 145, 146, 147, 148]
+  test: [125]
