@@ -16,6 +16,10 @@ TP(t) / FP(t) = voxels with score >= t):
 - AuPRC_r: AP after growing the anomaly ground truth by a cube of half-size r voxels
   (Chebyshev distance <= r, the (2r+1)^3 all-ones kernel of OccOoD's ``test_ood.py``) into voxels
   that are empty or ignored (255 / invalid); grown voxels count as positives, the rest as before.
+- AuPRC_r as OccOoD computes it (``tools/ood_metrics.py`` of 7uHeng/OccOoD, :func:`occood_auprc`):
+  the same grown labels, but recall = TP / (2 P_original) (its normaliser: grown positives minus the
+  "added" count, which it takes as grown-into-empty-or-ignored minus original) and the area is a
+  trapezoid over every voxel's rank, not over thresholds, so tied scores depend on their order.
 """
 
 from __future__ import annotations
@@ -251,6 +255,130 @@ def fpr_at_tpr(counts: BinaryCounts, tpr: float = 0.95) -> float:
     reached = tp * 100.0 >= round(pct) * tp[-1] if exact else tp >= tpr * tp[-1]
     first = int(np.argmax(reached))
     return float(fp[first] / fp[-1])
+
+
+TIE_ORDERS = ("negatives-first", "positives-first")
+"""Orders of voxels with equal scores for :func:`occood_auprc`: in-distribution voxels before OoD
+voxels (the lowest area once a voxel precedes the group) or after them (the highest)."""
+
+_HARMONIC_TABLE_SIZE = 1024
+_HARMONIC_TABLE = np.concatenate(([0.0], np.cumsum(1.0 / np.arange(1, _HARMONIC_TABLE_SIZE + 1))))
+_EULER_GAMMA = 0.57721566490153286061
+
+
+def _harmonic_tail(n: NDArray[np.float64]) -> NDArray[np.float64]:
+    """H(n) - ln(n) - gamma for n >= 1024 (asymptotic series; next term ~ 1/(240 n^8) < 1e-26)."""
+    inv2 = 1.0 / (n * n)
+    return 1.0 / (2.0 * n) - inv2 / 12.0 + inv2 * inv2 / 120.0 - inv2**3 / 252.0
+
+
+def harmonic_difference(a: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.float64]:
+    """sum_{k=a+1}^{b} 1/k for integer arrays 0 <= a <= b (H(b) - H(a), without cancellation)."""
+    a = np.asarray(a, dtype=np.int64)
+    b = np.asarray(b, dtype=np.int64)
+    out = np.empty(np.broadcast(a, b).shape, dtype=np.float64)
+    small_b = b <= _HARMONIC_TABLE_SIZE
+    out[small_b] = _HARMONIC_TABLE[b[small_b]] - _HARMONIC_TABLE[a[small_b]]
+    mixed = ~small_b & (a <= _HARMONIC_TABLE_SIZE)
+    bm = b[mixed].astype(np.float64)
+    out[mixed] = np.log(bm) + _EULER_GAMMA + _harmonic_tail(bm) - _HARMONIC_TABLE[a[mixed]]
+    large = ~small_b & ~mixed
+    al, bl = a[large].astype(np.float64), b[large].astype(np.float64)
+    out[large] = np.log1p((bl - al) / al) + _harmonic_tail(bl) - _harmonic_tail(al)
+    return out
+
+
+def _positive_run_area(
+    tp: NDArray[np.int64], fp: NDArray[np.int64], m: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """Sum over a run of ``m`` positives of (prec_i + prec_(i-1)) after ``tp`` / ``fp`` voxels.
+
+    prec = (tp + j) / (n + j) = 1 - fp / (n + j) with n = tp + fp; a run at rank 0 (n = 0) loses its
+    first term (no point precedes it), which is then 1 / 1 with no false positive before it.
+    """
+    n = tp + fp
+    at_start = n == 0
+    m_eff = np.where(at_start, np.maximum(m - 1, 0), m)
+    n_eff = np.where(at_start, 1, n)
+    out = 2.0 * m_eff.astype(np.float64)
+    has_fp = (fp > 0) & (m_eff > 0)
+    nn, mm, ff = n_eff[has_fp], m_eff[has_fp], fp[has_fp].astype(np.float64)
+    out[has_fp] -= ff * (harmonic_difference(nn, nn + mm) + harmonic_difference(nn - 1, nn + mm - 1))
+    return out
+
+
+@dataclass(frozen=True)
+class OccoodAuprc:
+    """OccOoD's regional AuPRC_r of one radius.
+
+    Attributes:
+        value: the area with ``tie_order`` for equal scores.
+        tie_order: one of :data:`TIE_ORDERS`.
+        low, high: the smallest and largest area over every order of equal scores (equal to
+            ``value`` when no score is shared by an OoD and an in-distribution voxel).
+        normaliser: OccOoD's recall denominator (2 x the original anomaly voxels).
+        max_recall: recall at the last rank, (grown positives) / normaliser.
+    """
+
+    value: float
+    tie_order: str
+    low: float
+    high: float
+    normaliser: int
+    max_recall: float
+
+
+def occood_auprc(
+    counts: BinaryCounts, original_positives: int, tie_order: str = "negatives-first"
+) -> OccoodAuprc:
+    """OccOoD's AuPRC_r (``compute_aupr`` of its ``tools/ood_metrics.py``) from exact counts.
+
+    OccOoD ranks every voxel by decreasing score, takes precision_i = TP_i / i and recall_i =
+    TP_i / D at each rank i, and integrates the trapezoid ``auc(recall, precision)`` through
+    those points (no point before rank 1). D = grown positives - (grown-into voxels - original
+    positives) = 2 x ``original_positives``. Closed form per run of equal scores (harmonic sums),
+    so it costs O(distinct scores), not O(voxels).
+
+    Args:
+        counts: positives / negatives per distinct score after the dilation (grown labels).
+        original_positives: anomaly voxels before the dilation.
+        tie_order: order of the positives and negatives that share a score (:data:`TIE_ORDERS`).
+    """
+    if tie_order not in TIE_ORDERS:
+        raise ConfigError(f"tie order must be one of {', '.join(TIE_ORDERS)}, got {tie_order!r}")
+    keep = (counts.pos + counts.neg) > 0
+    pos, neg = counts.pos[keep], counts.neg[keep]
+    tp0 = np.cumsum(pos) - pos
+    fp0 = np.cumsum(neg) - neg
+    denominator = 2 * int(original_positives)
+    if denominator <= 0 or pos.size == 0:
+        nan = float("nan")
+        return OccoodAuprc(nan, tie_order, nan, nan, denominator, nan)
+    neg_first = _positive_run_area(tp0, fp0 + neg, pos)
+    pos_first = _positive_run_area(tp0, fp0, pos)
+    low, high = np.minimum(neg_first, pos_first), np.maximum(neg_first, pos_first)
+    if tp0[0] + fp0[0] == 0 and pos[0] > 0 and neg[0] > 0:
+        # The first group starts the ranking: its first voxel adds no area, so the extremes are
+        # over which label comes first, then either extreme order of the rest.
+        one = np.ones(1, dtype=np.int64)
+        p, n = pos[:1], neg[:1]
+        candidates = [
+            _positive_run_area(one, n, p - 1)[0],  # OoD first, then the rest negatives first
+            _positive_run_area(one, 0 * one, p - 1)[0],  # OoD first, then positives first
+            _positive_run_area(0 * one, n, p)[0],  # in-distribution first, then negatives first
+            _positive_run_area(0 * one, one, p)[0],  # in-distribution first, then positives first
+        ]
+        low[0], high[0] = min(candidates), max(candidates)
+    chosen = neg_first if tie_order == "negatives-first" else pos_first
+    scale = 1.0 / (2.0 * denominator)
+    return OccoodAuprc(
+        value=float(chosen.sum() * scale),
+        tie_order=tie_order,
+        low=float(low.sum() * scale),
+        high=float(high.sum() * scale),
+        normaliser=denominator,
+        max_recall=float(pos.sum() / denominator),
+    )
 
 
 def roc_curve_points(counts: BinaryCounts, max_points: int = 2000) -> tuple[NDArray[np.float64], ...]:

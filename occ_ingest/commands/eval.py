@@ -40,8 +40,25 @@ REGIONAL_DEFINITION = (
     "empty (0) or ignored (255 or .invalid); grown voxels become positives, other ignored voxels "
     "stay excluded, then AuPRC (average precision) as above. OccOoD's own script normalises "
     "recall with a count derived from the added voxels and integrates per voxel rank; this "
-    "standard AP on the grown labels is not bit-comparable with its numbers."
+    "standard AP on the grown labels is not bit-comparable with its numbers (see auprc_r_occood)."
 )
+OCCOOD_REGIONAL_DEFINITION = (
+    "auprc_r_occood: OccOoD's tools/ood_metrics.py compute_aupr on the same grown labels: voxels "
+    "ranked by decreasing score, precision_i = TP_i / i, recall_i = TP_i / D with D = grown "
+    "positives - (voxels grown into empty/ignored - original anomaly voxels) = 2 x original anomaly "
+    "voxels, so recall ends at max_recall (often far above 1); area = trapezoid auc(recall, "
+    "precision) through every rank (no point before rank 1). Voxels of equal score are ordered "
+    "in-distribution first (tie_order negatives-first, the stable descending sort of OccOoD's "
+    "[in-distribution, OoD] concatenation); OccOoD's own np.argsort leaves that order to numpy's "
+    "unstable sort, so its number can be anything in [low, high], the extremes over every tie order."
+)
+MIOU_RULES = ("present", "semantickitti", "all")
+MIOU_RULE_TEXT = {
+    "present": "classes of the label map (not 0) with at least one evaluated GT voxel",
+    "semantickitti": "classes 1..19, SemanticKITTI's 19 semantic classes (OccOoD's mIoU, never its anomaly 20)",
+    "all": "every class of the label map but 0 (semantic-kitti-api averages every class of its datacfg)",
+    "list": "the classes given to --miou-classes",
+}
 COMPLETION_DEFINITION = (
     "SemanticKITTI completion protocol (semantic-kitti-api evaluate_completion.py): voxels with GT "
     "255 or .invalid are ignored; occupancy IoU = TP / (TP + FP + FN) with occupied = class != 0; "
@@ -64,6 +81,8 @@ class EvalConfig:
     instance_classes: tuple[int, ...] | None = None
     region_classes: tuple[int, ...] | None = None
     region_weight: float = 0.5
+    auprc_r: str = "ours"
+    miou_classes: str | tuple[int, ...] = "present"
     json_path: Path | None = None
     plot_path: Path | None = None
     radii_voxels: tuple[int, ...] = field(init=False, default=())
@@ -85,6 +104,15 @@ class EvalConfig:
                 f"--class-split must be one of {', '.join(CLASS_SPLITS)}, got {self.class_split}"
             )
         self.score_config()  # validates the split
+        if self.auprc_r not in ("ours", "occood"):
+            raise ConfigError(f"--auprc-r must be ours or occood, got {self.auprc_r!r}")
+        if isinstance(self.miou_classes, str):
+            if self.miou_classes not in MIOU_RULES:
+                raise ConfigError(
+                    f"--miou-classes must be {', '.join(MIOU_RULES)} or class ids, got {self.miou_classes!r}"
+                )
+        elif not self.miou_classes or any(not 0 < c < 255 for c in self.miou_classes):
+            raise ConfigError(f"--miou-classes ids must be in 1..254, got {list(self.miou_classes)}")
         if self.plot_path is not None and self.plot_path.suffix.lower() != ".png":
             raise ConfigError(f"--plot {self.plot_path}: must be a .png file")
 
@@ -201,6 +229,7 @@ def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = N
     from occ_ingest.metrics import (
         OodAccumulator,
         auroc,
+        occood_auprc,
         average_precision,
         completion_mask,
         completion_scores,
@@ -279,28 +308,44 @@ def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = N
             "histogram_entries": acc.memory_entries(),
             "distinct_thresholds": int(plain.thresholds.size),
         },
-        "definitions": {"regional": REGIONAL_DEFINITION, "completion": COMPLETION_DEFINITION},
+        "auprc_r_reported": config.auprc_r,
+        "definitions": {
+            "regional": REGIONAL_DEFINITION,
+            "regional_occood": OCCOOD_REGIONAL_DEFINITION,
+            "completion": COMPLETION_DEFINITION,
+        },
     }
+    original_positives = plain.n_pos
     # Keep only thinned curve points: the full counts are large (one entry per distinct score).
     curves: dict[str, Any] = {"roc": roc_curve_points(plain), "pr": pr_curve_points(plain), "regional": []}
     del plain
     for k, (r_m, r_v) in enumerate(zip(config.radii_m, config.radii_voxels, strict=True)):
         counts = acc.regional_counts(k)
         curves["regional"].append((r_m, pr_curve_points(counts)))
+        theirs = occood_auprc(counts, original_positives)
         result["regional"].append(
             {
                 "radius_m": r_m,
                 "radius_voxels": r_v,
                 "auprc_r": average_precision(counts),
+                "auprc_r_occood": {
+                    "value": theirs.value,
+                    "tie_order": theirs.tie_order,
+                    "low": theirs.low,
+                    "high": theirs.high,
+                    "recall_normaliser": theirs.normaliser,
+                    "max_recall": theirs.max_recall,
+                },
                 "positives": counts.n_pos,
                 "negatives": counts.n_neg,
             }
         )
     if conf is not None:
         names = label_map.class_names()
-        classes = sorted(c for c in label_map.learning_map_inv if c != 0)
+        rule, classes = miou_class_set(config.miou_classes, label_map, conf)
         comp = completion_scores(conf, classes)
         result["completion"] = {
+            "miou_classes": {"rule": rule, "definition": MIOU_RULE_TEXT[rule], "ids": classes},
             "iou": comp.iou,
             "precision": comp.precision,
             "recall": comp.recall,
@@ -311,6 +356,20 @@ def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = N
         }
     result["_curves"] = curves
     return result
+
+
+def miou_class_set(
+    spec: str | tuple[int, ...], label_map: Any, conf: NDArray[np.int64]
+) -> tuple[str, list[int]]:
+    """(rule name, sorted class ids) averaged by the mIoU (see ``MIOU_RULE_TEXT``)."""
+    if not isinstance(spec, str):
+        return "list", sorted(set(spec))
+    if spec == "semantickitti":
+        return spec, list(range(1, 20))
+    classes = sorted(c for c in label_map.learning_map_inv if c != 0)
+    if spec == "present":
+        classes = [c for c in classes if conf[c, :].sum() > 0]
+    return spec, classes
 
 
 def _json_safe(value: Any) -> Any:
@@ -391,7 +450,8 @@ def write_plot(config: EvalConfig, result: dict[str, Any]) -> None:
     recall, precision = curves["pr"]
     ax_pr.plot(recall, precision, label=f"AuPRC {_fmt(ood['auprc'])}")
     for (r_m, (rr, pp)), reg in zip(curves["regional"], result["regional"], strict=True):
-        ax_pr.plot(rr, pp, linewidth=1, label=f"AuPRC_r r={r_m:g} m {_fmt(reg['auprc_r'])}")
+        value = reg["auprc_r_occood"]["value"] if result["auprc_r_reported"] == "occood" else reg["auprc_r"]
+        ax_pr.plot(rr, pp, linewidth=1, label=f"AuPRC_r r={r_m:g} m {_fmt(value)}")
     ax_pr.set(xlabel="recall", ylabel="precision", title="precision-recall", xlim=(0, 1), ylim=(0, 1.01))
     for ax in (ax_roc, ax_pr):
         ax.grid(alpha=0.3)
@@ -423,6 +483,19 @@ def _parse_ints(text: str | None, option: str) -> tuple[int, ...] | None:
         return tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError as err:
         raise ConfigError(f"{option} must be comma-separated class ids, got '{text}'") from err
+
+
+def _parse_miou_classes(text: str) -> str | tuple[int, ...]:
+    if text.strip() in MIOU_RULES:
+        return text.strip()
+    try:
+        ids = _parse_ints(text, "--miou-classes")
+    except ConfigError as err:
+        raise ConfigError(
+            f"--miou-classes must be {', '.join(MIOU_RULES)} or comma-separated class ids, got {text!r}"
+        ) from err
+    assert ids is not None
+    return ids
 
 
 def eval_command(
@@ -462,6 +535,22 @@ def eval_command(
     region_weight: Annotated[
         float, typer.Option("--region-weight", help="Weight of region entropy scores.")
     ] = 0.5,
+    auprc_r: Annotated[
+        str,
+        typer.Option(
+            "--auprc-r",
+            help="AuPRC_r shown: ours (average precision on the grown labels) or occood (OccOoD's "
+            "recall normaliser and per-rank trapezoid, ties in-distribution first). --json has both.",
+        ),
+    ] = "ours",
+    miou_classes: Annotated[
+        str,
+        typer.Option(
+            "--miou-classes",
+            help="Classes the mIoU averages: present (with GT voxels), semantickitti (1..19, OccOoD's), "
+            "all (every label-map class, semantic-kitti-api's) or comma-separated ids.",
+        ),
+    ] = "present",
     json_out: Annotated[
         Path | None, typer.Option("--json", help="Write all metrics and definitions to this JSON file.")
     ] = None,
@@ -496,6 +585,8 @@ def eval_command(
         instance_classes=_parse_ints(instance_classes, "--instance-classes"),
         region_classes=_parse_ints(region_classes, "--region-classes"),
         region_weight=region_weight,
+        auprc_r=auprc_r,
+        miou_classes=_parse_miou_classes(miou_classes),
         json_path=json_out,
         plot_path=plot,
     )
@@ -538,11 +629,16 @@ def print_table(result: dict[str, Any]) -> None:
     table.add_row("AuROC", _fmt(ood["auroc"]), f"{ood['positives']} pos / {ood['negatives']} neg")
     table.add_row("AuPRC", _fmt(ood["auprc"]), "")
     table.add_row("FPR95", _fmt(ood["fpr95"]), "")
+    occood = result["auprc_r_reported"] == "occood"
     for reg in result["regional"]:
+        theirs = reg["auprc_r_occood"]
+        extra = ""
+        if occood and theirs["low"] != theirs["high"]:
+            extra = f", tie range {_fmt(theirs['low'])}-{_fmt(theirs['high'])}"
         table.add_row(
-            f"AuPRC_r {reg['radius_m']:g} m ({reg['radius_voxels']} vox)",
-            _fmt(reg["auprc_r"]),
-            f"{reg['positives']} pos / {reg['negatives']} neg",
+            f"AuPRC_r {reg['radius_m']:g} m ({reg['radius_voxels']} vox)" + (" OccOoD" if occood else ""),
+            _fmt(theirs["value"] if occood else reg["auprc_r"]),
+            f"{reg['positives']} pos / {reg['negatives']} neg" + extra,
         )
     comp = result["completion"]
     if comp is not None:
@@ -550,7 +646,8 @@ def print_table(result: dict[str, Any]) -> None:
         table.add_row("precision / recall", f"{_fmt(comp['precision'])} / {_fmt(comp['recall'])}", "")
         for name, value in comp["class_iou"].items():
             table.add_row(f"IoU {name}", _fmt(value), str(comp["gt_voxels"][name]))
-        table.add_row("mIoU", _fmt(comp["miou"]), "")
+        rule = comp["miou_classes"]
+        table.add_row(f"mIoU ({rule['rule']}: {len(rule['ids'])} classes)", _fmt(comp["miou"]), "")
     Console().print(table)
 
 
