@@ -124,14 +124,14 @@ def read_zed_conf(path: Path, distortion: Literal["auto", "section"] = "auto") -
     # Section names compared upper-case: Stereolabs' own tool writes [LEFT_CAM_4k].
     sections = {name.upper(): name for name in parser.sections()}
     out: dict[str, ZedStereo] = {}
-    for section in sections:
+    for section, original in sections.items():
         if not section.startswith("LEFT_CAM_"):
             continue
         res = section.removeprefix("LEFT_CAM_")
         if res not in ZED_RESOLUTIONS:
             continue
         if f"RIGHT_CAM_{res}" not in sections:
-            raise FormatError(f"{path}: [{sections[section]}] has no matching [RIGHT_CAM_{res}]")
+            raise FormatError(f"{path}: [{original}] has no matching [RIGHT_CAM_{res}]")
         cams = []
         for side in ("LEFT", "RIGHT"):
             name = sections[f"{side}_CAM_{res}"]

@@ -25,6 +25,7 @@ from converters.stereo_pairing import PairingStats, StereoPairer
 from converters.stereo_rerun import check_rrd_target, stereo_output
 from converters.tf_poses import FIXED_FRAMES, TfBuffer, fixed_frame, interpolate_poses, kitti_camera_poses
 from occ_ingest.errors import CalibrationError, ConfigError, InputError
+from occ_ingest.stereo_depth import PSEUDO_LIDAR_CONVENTION
 
 F64 = NDArray[np.float64]
 LIDAR_FRAME_PATTERN = re.compile(r"velodyne|lidar|os_sensor|os_lidar|ouster|livox|hesai|rslidar|pandar", re.I)
@@ -479,7 +480,11 @@ def convert_bag(
                 if lidar_frame
                 else "virtual velodyne (x fwd, y left, z up)",
                 poses_source=poses_source,
-                pseudo_lidar={"source": lidar_source, "folder": f"sequences_{lidar_name}_lidar"}
+                pseudo_lidar={
+                    "source": lidar_source,
+                    "folder": f"sequences_{lidar_name}_lidar",
+                    "convention": PSEUDO_LIDAR_CONVENTION,
+                }
                 if lidar_name
                 else None,
                 first_stamp_ns=stamps[0],

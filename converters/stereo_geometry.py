@@ -246,11 +246,8 @@ class FramePipeline:
         sgbm: Any = None,
         max_depth_m: float = 80.0,
         workers: int = 2,
-        lidar_grid: Any = None,
         on_frame: Callable[[Any, Any], None] | None = None,
     ) -> None:
-        from occ_ingest.grid import SEMANTIC_KITTI_GRID
-
         if depth not in ("none", "sgbm", "topic"):
             raise ConfigError(f"depth must be none, sgbm or topic, got {depth!r}")
         self.geometry = geometry
@@ -259,7 +256,6 @@ class FramePipeline:
         self.depth = depth
         self.sgbm = sgbm
         self.max_depth_m = max_depth_m
-        self.grid = lidar_grid or SEMANTIC_KITTI_GRID
         self.workers = max(0, int(workers))
         self.on_frame = on_frame
         self.written = 0
@@ -270,7 +266,7 @@ class FramePipeline:
         self._pool = ThreadPoolExecutor(max_workers=self.workers) if self.workers else None
 
     def _process(self, index: int, load: Callable[[], tuple[Any, Any, Any]], meta: Any = None) -> None:
-        from occ_ingest.stereo_depth import depth_to_points, sgbm_depth
+        from occ_ingest.stereo_depth import depth_to_pseudo_lidar, sgbm_depth
 
         left_raw, right_raw, depth_raw = load()
         left, right = self.geometry.apply(left_raw, right_raw)
@@ -292,7 +288,7 @@ class FramePipeline:
                 depth = self.geometry.apply_depth(depth_raw)
         points = None
         if depth is not None:
-            points = depth_to_points(depth, self.geometry.P0, self.T_cam0_lidar, self.grid)
+            points = depth_to_pseudo_lidar(depth, self.geometry.P0, self.T_cam0_lidar)
         written = self.writer.write_frame(index, left, right, depth_m=depth, points=points)
         with self._lock:
             self.written += 1

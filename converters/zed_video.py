@@ -27,6 +27,7 @@ from converters.kitti_stereo import check_output, sequence_dir
 from converters.stereo_geometry import StereoGeometry, build_geometry
 from converters.stereo_rerun import check_rrd_target, stereo_output
 from occ_ingest.errors import CalibrationError, ConfigError, InputError, OutputExistsError
+from occ_ingest.stereo_depth import PSEUDO_LIDAR_CONVENTION
 
 # --resolution names (ZED SDK) -> section names of the .conf
 RESOLUTION_SECTIONS = {
@@ -306,7 +307,11 @@ def convert_zed(
                 resolution=section,
                 geometry=geometry.describe(),
                 tr_source="virtual velodyne (x fwd, y left, z up)",
-                pseudo_lidar={"source": "sgbm", "folder": f"sequences_{lidar_name}_lidar"}
+                pseudo_lidar={
+                    "source": "sgbm",
+                    "folder": f"sequences_{lidar_name}_lidar",
+                    "convention": PSEUDO_LIDAR_CONVENTION,
+                }
                 if lidar_name
                 else None,
                 stopped_by=stopped_by,

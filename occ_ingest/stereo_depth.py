@@ -2,8 +2,9 @@
 
 Images are a rectified pair (rows aligned, camera 2 = left). Depth is metres along the optical
 axis of the left rectified camera, NaN where unknown. Pseudo-LiDAR points are expressed in the
-frame of the calib ``Tr`` (LiDAR or virtual velodyne: x forward, y left, z up, metres) and cropped
-to the occupancy volume, as SGN / OccOoD read them.
+frame of the calib ``Tr`` (LiDAR or virtual velodyne: x forward, y left, z up, metres), in the
+convention of OccOoD's / SGN's ``depth2lidar.py`` (one implementation for ``depth2lidar``,
+``bag2kitti`` and ``zed2kitti``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest.errors import ConfigError, FormatError
-from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,39 +99,92 @@ def sgbm_depth(
     return disparity_to_depth(sgbm_disparity(left, right, config), fx, baseline_m, max_depth_m)
 
 
-def depth_to_points(
+PSEUDO_LIDAR_CONVENTION = (
+    "OccOoD/SGN preprocess/utils/depth2lidar.py: every pixel with a depth back-projected with the "
+    "calib's P2 and Tr into the Tr (LiDAR) frame, kept where x >= 0 and z < max_high, float32 "
+    "(N, 4) x, y, z, 1"
+)
+MAX_HIGH_M = 80.0
+"""``max_high`` of OccOoD's / SGN's ``preprocess/utils/depth2lidar.py``: points keep z < 80 m."""
+
+
+def depth_to_pseudo_lidar(
     depth_m: NDArray[np.floating],
     P: NDArray[np.floating],
     T_cam_lidar: NDArray[np.floating],
-    grid: VoxelGridSpec | None = SEMANTIC_KITTI_GRID,
-    stride: int = 1,
+    max_high: float = MAX_HIGH_M,
 ) -> NDArray[np.float32]:
-    """Back-project a depth image into points of the ``Tr`` frame.
+    """Back-project a depth map into a pseudo-LiDAR scan the way OccOoD's and SGN's
+    ``depth2lidar.py`` (with ``kitti_util.Calibration``) do.
+
+    Pixel (u, v) = (column, row) with depth d becomes, in the rectified camera-0 frame,
+    x = (u - cx) d / fx + b_x, y = (v - cy) d / fy + b_y, z = d with b = -P[:2, 3] / f, then the
+    LiDAR frame through the inverse of the rigid ``Tr`` ([R^T | -R^T t]); points with x >= 0 and
+    z < ``max_high`` are kept, in row-major pixel order, with a fourth column of ones. Pixels whose
+    depth is not finite or <= 0 carry no measurement and are skipped (OccOoD's script, fed only
+    dense positive maps, would turn them into points at the camera centre).
 
     Args:
-        depth_m: (H, W) depth in metres of the camera with projection ``P``; NaN/<=0 ignored.
-        P: (3, 4) rectified projection of that camera w.r.t. camera 0 (KITTI ``P2``); its 4th
-            column is the camera's offset, handled like SGN's ``kitti_util`` (b = -P[:, 3] / f).
-        T_cam_lidar: (4, 4) ``Tr``: LiDAR (or virtual velodyne) -> camera 0, metres.
-        grid: keep only points inside this volume (None keeps all).
-        stride: use every ``stride``-th pixel in both directions.
+        depth_m: (H, W) depth in metres along the optical axis of the camera with projection ``P``.
+        P: (3, 4) rectified projection of that camera (KITTI ``P2``).
+        T_cam_lidar: (4, 4) or (3, 4) ``Tr``: LiDAR (or virtual velodyne) -> camera 0, metres.
+        max_high: upper bound on z (metres, LiDAR frame).
 
     Returns:
-        float32 (N, 3) x, y, z in metres in the Tr frame.
+        float32 (N, 4): x, y, z in metres in the Tr frame and 1.
     """
-    depth = np.asarray(depth_m, dtype=np.float64)[::stride, ::stride]
+    depth = np.asarray(depth_m, dtype=np.float64)
     proj = np.asarray(P, dtype=np.float64)
     fx, fy, cx, cy = proj[0, 0], proj[1, 1], proj[0, 2], proj[1, 2]
-    rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
+    with np.errstate(invalid="ignore"):
+        rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
     z = depth[rows, cols]
-    u = cols.astype(np.float64) * stride
-    v = rows.astype(np.float64) * stride
-    x_cam = (u - cx) * z / fx - proj[0, 3] / fx
-    y_cam = (v - cy) * z / fy - proj[1, 3] / fy
+    x_cam = (cols - cx) * z / fx - proj[0, 3] / fx
+    y_cam = (rows - cy) * z / fy - proj[1, 3] / fy
+    Tr = np.asarray(T_cam_lidar, dtype=np.float64)
+    R, t = Tr[:3, :3], Tr[:3, 3]
     cam = np.stack([x_cam, y_cam, z], axis=1)
-    T_lidar_cam = np.linalg.inv(np.asarray(T_cam_lidar, dtype=np.float64))
-    points = cam @ T_lidar_cam[:3, :3].T + T_lidar_cam[:3, 3]
-    if grid is not None:
-        _, inside = grid.point_to_index(points)
-        points = points[inside]
-    return points.astype(np.float32)
+    points = (cam - t) @ R  # R^T (X - t), the rigid inverse kitti_util uses
+    keep = (points[:, 0] >= 0) & (points[:, 2] < max_high)
+    scan = np.ones((int(keep.sum()), 4), dtype=np.float32)
+    scan[:, :3] = points[keep]
+    return scan
+
+
+def project_to_depth_map(
+    points: NDArray[np.floating],
+    P: NDArray[np.floating],
+    T_cam_lidar: NDArray[np.floating],
+    size: tuple[int, int],
+) -> NDArray[np.float32]:
+    """Sparse depth map of LiDAR points seen by the camera ``P`` (the inverse of
+    :func:`depth_to_pseudo_lidar` up to pixel rounding).
+
+    Args:
+        points: (N, >=3) x, y, z in the Tr frame, metres.
+        P: (3, 4) rectified projection; T_cam_lidar: (4, 4) or (3, 4) ``Tr``.
+        size: (width, height) of the image ``P`` describes.
+
+    Returns:
+        float32 (H, W): per pixel the nearest point's depth w = (P Tr X)[2] (metres; the rectified
+        camera's z when P[2, 3] = 0), NaN where no point projects; a point goes to the pixel
+        nearest to its projection.
+    """
+    width, height = size
+    xyz = np.asarray(points, dtype=np.float64)[:, :3]
+    Tr = np.asarray(T_cam_lidar, dtype=np.float64)
+    cam = xyz @ Tr[:3, :3].T + Tr[:3, 3]
+    proj = np.asarray(P, dtype=np.float64)
+    uvw = cam @ proj[:, :3].T + proj[:, 3]
+    w = uvw[:, 2]
+    front = np.isfinite(w) & (w > 1e-6)
+    u = np.rint(uvw[front, 0] / w[front])
+    v = np.rint(uvw[front, 1] / w[front])
+    depth = w[front]
+    inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    pixel = (v[inside] * width + u[inside]).astype(np.int64)
+    depth = depth[inside]
+    out = np.full(width * height, np.inf)
+    np.minimum.at(out, pixel, depth)
+    out[np.isinf(out)] = np.nan
+    return out.reshape(height, width).astype(np.float32)

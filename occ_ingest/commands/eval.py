@@ -55,7 +55,7 @@ OCCOOD_REGIONAL_DEFINITION = (
 MIOU_RULES = ("present", "semantickitti", "all")
 MIOU_RULE_TEXT = {
     "present": "classes of the label map (not 0) with at least one evaluated GT voxel",
-    "semantickitti": "classes 1..19, SemanticKITTI's 19 semantic classes (OccOoD's mIoU, never its anomaly 20)",
+    "semantickitti": "classes 1..19: SemanticKITTI's semantic classes (OccOoD's mIoU, never its anomaly 20)",
     "all": "every class of the label map but 0 (semantic-kitti-api averages every class of its datacfg)",
     "list": "the classes given to --miou-classes",
 }
@@ -229,12 +229,12 @@ def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = N
     from occ_ingest.metrics import (
         OodAccumulator,
         auroc,
-        occood_auprc,
         average_precision,
         completion_mask,
         completion_scores,
         confusion_matrix,
         fpr_at_tpr,
+        occood_auprc,
         ood_masks,
         pr_curve_points,
         roc_curve_points,

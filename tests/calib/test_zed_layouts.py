@@ -96,7 +96,8 @@ def test_zed_x_and_x_one_sections(tmp_path: Path) -> None:
         for side in ("LEFT", "RIGHT")
     ]
     four_k.append(
-        "[STEREO]\nBaseline = 120\nCV_4K = 0\nRX_4K = 0\nRZ_4K = 0\nCV_QHDPLUS = 0\nRX_QHDPLUS = 0\nRZ_QHDPLUS = 0\n"
+        "[STEREO]\nBaseline = 120\n"
+        + "".join(f"{k}_{res} = 0\n" for res in ("4K", "QHDPLUS") for k in ("CV", "RX", "RZ"))
     )
     path.write_text("".join(four_k))
     conf = read_zed_conf(path)

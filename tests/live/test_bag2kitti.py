@@ -223,15 +223,11 @@ def test_depth_topic_and_pseudo_lidar(tmp_path: Path, euroc: tuple[EurocCam, Eur
     depth = read_depth_png(result.sequence_dir / "depth" / "000003.png")
     assert np.isnan(depth[:10]).all() and np.all(depth[10:] == pytest.approx(4.0))
     points = read_scan(out / "sequences_depth_lidar" / "00" / "000003.bin")
-    # virtual velodyne: x forward = camera z; the wall is 4 m ahead; y, z inside the volume
+    # virtual velodyne: x forward = camera z; the wall is 4 m ahead; OccOoD's depth2lidar
+    # convention keeps every pixel with a depth (x >= 0, z < 80 m), not only the 51.2 m volume
     np.testing.assert_allclose(points[:, 0], 4.0, atol=1e-5)
     assert np.all(points[:, 3] == 1.0)
-    assert points[:, 1].max() <= 25.6 and points[:, 2].min() >= -2.0
-    # rows whose wall height z = -(v - cy) * 4 / fy lies in [-2, 4.4) m are kept, all columns
-    fy, cy = rect.P0[1, 1], rect.P0[1, 2]
-    rows = [v for v in range(10, 480) if -2.0 <= -(v - cy) * 4.0 / fy < 4.4]
-    assert len(rows) < 470
-    assert len(points) == len(rows) * 752
+    assert len(points) == 470 * 752
 
 
 def test_sgbm_depth(tmp_path: Path, euroc: tuple[EurocCam, EurocCam]) -> None:

@@ -10,38 +10,64 @@ import pytest
 from calib.rectify import virtual_velodyne_T
 from converters.kitti_stereo import KittiStereoWriter, depth_to_png_mm, read_depth_png
 from occ_ingest.errors import ConfigError, FormatError
-from occ_ingest.grid import SEMANTIC_KITTI_GRID
-from occ_ingest.stereo_depth import SgbmConfig, depth_to_points, disparity_to_depth, sgbm_depth
+from occ_ingest.stereo_depth import (
+    SgbmConfig,
+    depth_to_pseudo_lidar,
+    disparity_to_depth,
+    project_to_depth_map,
+    sgbm_depth,
+)
 
 P = np.array([[500.0, 0, 320, 0], [0, 500.0, 240, 0], [0, 0, 1, 0]])
 
 
-def test_depth_to_points_golden_values() -> None:
+def test_pseudo_lidar_golden_values() -> None:
     depth = np.full((480, 640), np.nan)
     depth[240, 320] = 10.0  # principal point: straight ahead
     depth[240, 420] = 5.0  # 100 px right: x_cam = 1 m
     depth[140, 320] = 5.0  # 100 px up: y_cam = -1 m
-    points = depth_to_points(depth, P, virtual_velodyne_T())
-    expected = {(10.0, 0.0, 0.0), (5.0, -1.0, 0.0), (5.0, 0.0, 1.0)}  # velodyne x fwd, y left, z up
-    assert {tuple(np.round(p, 6)) for p in points.tolist()} == expected
-    assert points.dtype == np.float32
+    scan = depth_to_pseudo_lidar(depth, P, virtual_velodyne_T())
+    # velodyne x fwd, y left, z up; row-major pixel order; 4th column ones
+    np.testing.assert_allclose(
+        scan, [[5.0, 0.0, 1.0, 1.0], [10.0, 0.0, 0.0, 1.0], [5.0, -1.0, 0.0, 1.0]], atol=1e-6
+    )
+    assert scan.dtype == np.float32
 
 
-def test_points_honour_tr_translation_offset_and_volume() -> None:
+def test_pseudo_lidar_keeps_x_ahead_and_z_below_max_high() -> None:
     depth = np.full((480, 640), np.nan)
     depth[240, 320] = 10.0
-    depth[240, 321] = 60.0  # beyond x = 51.2 m: cropped
+    depth[240, 321] = 60.0  # beyond the 51.2 m volume: kept (OccOoD / SGN do not crop to it)
+    depth[0, 320] = 100.0  # 240 px up at 100 m: z = 48 m
     Tr = virtual_velodyne_T(1.0)  # velodyne 1 m above the camera
-    points = depth_to_points(depth, P, Tr)
-    np.testing.assert_allclose(points, [[10.0, 0.0, -1.0]], atol=1e-6)
-    assert len(depth_to_points(depth, P, Tr, grid=None)) == 2
-    # a right camera (P[0,3] = -fx B) is shifted back to camera 0, as SGN's kitti_util does
+    scan = depth_to_pseudo_lidar(depth, P, Tr)
+    np.testing.assert_allclose(
+        scan[:, :3], [[100.0, 0.0, 47.0], [10.0, 0.0, -1.0], [60.0, -0.12, -1.0]], atol=1e-5
+    )
+    assert len(depth_to_pseudo_lidar(depth, P, Tr, max_high=40.0)) == 2
+    # a camera looking backwards: x < 0 everywhere, nothing kept
+    back = Tr.copy()
+    back[:3, :3] = Tr[:3, :3] @ np.diag([-1.0, 1.0, -1.0])
+    assert len(depth_to_pseudo_lidar(depth, P, back)) == 0
+    # a right camera (P[0,3] = -fx B) is shifted back to camera 0, as kitti_util's b_x does
     P3 = P.copy()
     P3[0, 3] = -500.0 * 0.5
     np.testing.assert_allclose(
-        depth_to_points(depth, P3, virtual_velodyne_T())[0], [10.0, -0.5, 0.0], atol=1e-6
+        depth_to_pseudo_lidar(depth, P3, virtual_velodyne_T())[1, :3], [10.0, -0.5, 0.0], atol=1e-6
     )
-    assert SEMANTIC_KITTI_GRID.max_corner[0] == pytest.approx(51.2)
+
+
+def test_project_to_depth_map_inverts_the_back_projection() -> None:
+    Tr = virtual_velodyne_T(1.0)
+    depth = np.full((48, 64), np.nan, dtype=np.float32)
+    depth[10:30, 5:60] = np.linspace(3.0, 40.0, 20 * 55).reshape(20, 55)
+    P_small = np.array([[50.0, 0, 32, 2.0], [0, 50.0, 24, 0], [0, 0, 1, 0]])
+    scan = depth_to_pseudo_lidar(depth, P_small, Tr)
+    back = project_to_depth_map(scan, P_small, Tr, (64, 48))
+    np.testing.assert_allclose(back, depth, rtol=1e-6)
+    # the nearest point wins a pixel
+    two = np.array([[10.0, 0.0, -1.0], [20.0, 0.0, -1.0]])
+    assert np.nanmax(project_to_depth_map(two, P_small, Tr, (64, 48))) == pytest.approx(10.0)
 
 
 def test_sgbm_recovers_a_known_disparity() -> None:
