@@ -17,7 +17,18 @@ from occ_ingest import __version__
 from occ_ingest.errors import OccIngestError
 
 # Each module defines ``register(app)``; a command is listed here once it works end to end.
-COMMAND_MODULES = ("check", "stu", "simulate", "view", "bag2kitti", "zed2kitti", "calib", "eval")
+COMMAND_MODULES = (
+    "check",
+    "stu",
+    "simulate",
+    "view",
+    "bag2kitti",
+    "zed2kitti",
+    "calib",
+    "eval",
+    "depth2lidar",
+    "export",
+)
 
 app = typer.Typer(
     name="occ-ingest",
