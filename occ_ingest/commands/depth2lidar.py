@@ -80,7 +80,7 @@ def depth2lidar(
         result = depth_to_lidar(
             config, force, lambda done, total: bar.update(task, completed=done, total=total)
         )
-    out = Console()
+    out = Console(soft_wrap=True)
     if result.skipped:
         out.print(f"{result.folder}: up to date ({result.frames} frames)", markup=False, highlight=False)
     else:

@@ -43,7 +43,7 @@ def export(
         dataset=dataset, out=out, layout=layout, sequences=sequences, label_map=label_map, copy=copy
     )
     result = export_dataset(config, force)
-    console = Console()
+    console = Console(soft_wrap=True)
     state = "up to date" if result.skipped else "written"
     for name, nn in result.names.items():
         console.print(f"{dataset / name} -> {out / 'sequences' / nn}", markup=False, highlight=False)
