@@ -232,7 +232,7 @@ def test_semantic_kitti_api_reads_the_export(sample: tuple[Path, Path], tmp_path
     conf = np.zeros((n_classes, n_classes), dtype=np.int64)
     files = 0
     for seq in test_sequences:
-        seq_dir = out / "sequences" / "{0:02d}".format(int(seq)) / "voxels"
+        seq_dir = out / "sequences" / f"{int(seq):02d}" / "voxels"
         for name in sorted(f for f in os.listdir(seq_dir) if f.endswith(".label")):
             target = remap_lut[np.fromfile(seq_dir / name, dtype=np.uint16)]
             invalid = read_voxel_bits(seq_dir / name.replace(".label", ".invalid")).reshape(-1)
