@@ -285,6 +285,7 @@ def depth_to_lidar(
     try:
         for i, frame in enumerate(layout.frames):
             P_frame = P
+            depth: NDArray[np.floating]
             if oracle:
                 assert image_size is not None
                 depth = project_to_depth_map(read_scan(sources[frame]), P, calib.T_cam_lidar, image_size)
