@@ -196,3 +196,57 @@ def crop_projection(P: NDArray[np.floating], size: tuple[int, int], crop_size: t
     out[0] -= x0 * out[2]
     out[1] -= y0 * out[2]
     return out
+
+
+KITTI_SIZE = (1220, 370)
+"""(w, h) the camera-only networks take: MonoScene / SGN crop ``img[:370, :1220]``, OccOoD resizes
+STU images to it."""
+KITTI_FX = 707.0912
+"""Focal length (px) of KITTI odometry's P2 in sequences 04-12, whose 1226 x 370 images are the
+closest to :data:`KITTI_SIZE` (sequences 00-02 / 13-21: 718.856 at 1241 x 376)."""
+
+
+@dataclass(frozen=True)
+class KittiWindow:
+    """Uniform resize by ``scale`` and a ``size`` window whose top-left pixel is (x0, y0) of the
+    resized image (negative or beyond the image = black padding).
+
+    A source pixel centre x maps to x' = scale (x + 0.5) - 0.5 - x0 (same for y), exactly."""
+
+    scale: float
+    x0: int
+    y0: int
+    size: tuple[int, int] = KITTI_SIZE
+
+    def affine(self) -> F64:
+        """(2, 3) affine of source pixel coordinates -> output pixel coordinates (cv2.warpAffine)."""
+        s = self.scale
+        return np.array([[s, 0.0, 0.5 * s - 0.5 - self.x0], [0.0, s, 0.5 * s - 0.5 - self.y0]])
+
+    def projection(self, P: NDArray[np.floating]) -> F64:
+        """P (3, 4) of the output image: scaled (cx' = s (cx + 0.5) - 0.5, P[0, 3] with fx) and shifted."""
+        out = scale_projection(P, self.scale)
+        out[0] -= self.x0 * out[2]
+        out[1] -= self.y0 * out[2]
+        return out
+
+
+def kitti_window(
+    P: NDArray[np.floating], size: tuple[int, int], target: tuple[int, int] = KITTI_SIZE, fx: float = KITTI_FX
+) -> KittiWindow:
+    """The :class:`KittiWindow` giving an image of ``size`` (w, h) with projection ``P`` KITTI's
+    focal length ``fx`` and the ``target`` size: the window is centred on the principal point,
+    kept inside the resized image along an axis where that is larger than the target (a crop) and
+    covering the whole image where it is smaller (black padding)."""
+    P = np.asarray(P, np.float64)
+    scale = fx / P[0, 0]
+    if not (np.isfinite(scale) and scale > 0):
+        raise CalibrationError(f"cannot resize to KITTI's focal length from fx = {P[0, 0]}")
+    scaled = scale_projection(P, scale)
+    corner = []
+    for axis, (n, m) in enumerate(zip(size, target, strict=True)):
+        extent = round(n * scale)
+        start = round(scaled[axis, 2] - (m - 1) / 2)
+        low, high = sorted((0, extent - m))
+        corner.append(int(np.clip(start, low, high)))
+    return KittiWindow(scale=float(scale), x0=corner[0], y0=corner[1], size=target)

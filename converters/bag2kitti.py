@@ -64,6 +64,7 @@ class Bag2KittiConfig:
     right: str | None = None
     rectify: str = "auto"
     size: tuple[int, int] | None = None
+    kitti_size: bool = False
     max_dt_ns: int = 5_000_000
     depth: str = "none"
     every: int = 1
@@ -318,7 +319,13 @@ def convert_bag(
         right_frame = str(first_right.header.frame_id).lstrip("/")
         T_right_left = _extrinsics(transforms, left_frame, right_frame)
         geometry = build_geometry(
-            left_cam, right_cam, T_right_left, rectify=config.rectify, size=config.size, alpha=config.alpha
+            left_cam,
+            right_cam,
+            T_right_left,
+            rectify=config.rectify,
+            size=config.size,
+            alpha=config.alpha,
+            kitti_size=config.kitti_size,
         )
         T_cam0_lidar, lidar_frame = _lidar_T(transforms, left_frame, geometry, config.lidar_frame)
         calib = geometry.kitti_calib(T_cam0_lidar)

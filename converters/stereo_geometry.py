@@ -7,6 +7,7 @@ All geometry comes from :mod:`calib` (``rectify_stereo``, ``kitti_calib_from_rec
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -20,6 +21,7 @@ from numpy.typing import NDArray
 
 from calib.camera import CameraModel
 from calib.kitti import KittiCalib
+from calib.rectify import KittiWindow
 from occ_ingest.errors import CalibrationError, ConfigError
 
 F64 = NDArray[np.float64]
@@ -67,6 +69,9 @@ class StereoGeometry:
         P0, P1: (3, 4) rectified left / right projections at ``size`` (P1[0, 3] = -fx B).
         baseline_m: stereo baseline in metres.
         T_rect_left: (4, 4) raw left camera -> rectified left camera (camera 0).
+        window: ``--kitti-size``: the uniform resize + crop / pad applied last (``size`` is then the
+            window's; ``P0`` / ``P1`` are those of the windowed images), else None.
+        unwindowed_size: (w, h) of the rectified (resized) images before ``window``.
     """
 
     mode: str
@@ -77,6 +82,8 @@ class StereoGeometry:
     baseline_m: float
     T_rect_left: F64
     rectification: Any = field(default=None, repr=False)
+    window: KittiWindow | None = None
+    unwindowed_size: tuple[int, int] | None = None
 
     @property
     def fx(self) -> float:
@@ -87,38 +94,52 @@ class StereoGeometry:
         the virtual velodyne of :func:`calib.rectify.virtual_velodyne_T`)."""
         from calib.rectify import kitti_calib_from_rectification, virtual_velodyne_T
 
-        if self.rectification is not None and self.size == self.rectification.size:
+        if self.rectification is not None and self.window is None and self.size == self.rectification.size:
             calib: KittiCalib = kitti_calib_from_rectification(self.rectification, T_cam0_lidar)
             return calib
         Tr = virtual_velodyne_T() if T_cam0_lidar is None else np.asarray(T_cam0_lidar, np.float64)
         return KittiCalib.from_camera(self.P0, Tr, self.P1)
 
+    def _windowed(self, image: NDArray[Any], interpolation: int, border: float) -> NDArray[Any]:
+        if self.window is None:
+            return image
+        return np.asarray(
+            cv2.warpAffine(
+                image,
+                self.window.affine(),
+                self.window.size,
+                flags=interpolation,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=border,
+            ),
+            dtype=image.dtype,
+        )
+
     def apply(self, left: NDArray[Any], right: NDArray[Any]) -> tuple[NDArray[Any], NDArray[Any]]:
-        """Rectified (and resized) images of ``size`` from a raw pair of ``input_size``."""
+        """Rectified (resized, windowed) images of ``size`` from a raw pair of ``input_size``."""
+        inner = self.unwindowed_size or self.size
         if self.mode == "rectify":
-            out: tuple[NDArray[Any], NDArray[Any]] = self.rectification.rectify_pair(left, right)
-            return out
-        if self.size != self.input_size:
-            return (
-                cv2.resize(left, self.size, interpolation=cv2.INTER_AREA),
-                cv2.resize(right, self.size, interpolation=cv2.INTER_AREA),
-            )
-        return left, right
+            left, right = self.rectification.rectify_pair(left, right)
+        elif inner != self.input_size:
+            left = cv2.resize(left, inner, interpolation=cv2.INTER_AREA)
+            right = cv2.resize(right, inner, interpolation=cv2.INTER_AREA)
+        return (
+            self._windowed(left, cv2.INTER_LINEAR, 0.0),
+            self._windowed(right, cv2.INTER_LINEAR, 0.0),
+        )
 
     def apply_depth(self, depth_m: NDArray[np.float32]) -> NDArray[np.float32]:
         """A depth image registered to the raw (or already rectified) left image, warped to the
         output left image (nearest neighbour; z is not re-rotated by the rectification)."""
+        inner = self.unwindowed_size or self.size
         if self.mode == "rectify":
             (map1, map2), _ = self.rectification.maps()
-            warped = cv2.remap(
+            depth_m = cv2.remap(
                 depth_m, map1, map2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan
             )
-            return np.asarray(warped, dtype=np.float32)
-        if depth_m.shape[1::-1] != self.size:
-            return np.asarray(
-                cv2.resize(depth_m, self.size, interpolation=cv2.INTER_NEAREST), dtype=np.float32
-            )
-        return depth_m
+        elif depth_m.shape[1::-1] != inner:
+            depth_m = cv2.resize(depth_m, inner, interpolation=cv2.INTER_NEAREST)
+        return np.asarray(self._windowed(depth_m, cv2.INTER_NEAREST, np.nan), dtype=np.float32)
 
     def describe(self) -> dict[str, Any]:
         """JSON-friendly summary for the manifest."""
@@ -131,6 +152,17 @@ class StereoGeometry:
             "fx_baseline": self.fx * self.baseline_m,
             "P0": self.P0,
             "P1": self.P1,
+            "kitti_size": None
+            if self.window is None
+            else {
+                "rule": "uniform scale to KITTI's fx, then a window centred on the principal point "
+                "(cropped inside the image, or padded black where the image is smaller)",
+                "unwindowed_size": self.unwindowed_size,
+                "scale": self.window.scale,
+                "x0": self.window.x0,
+                "y0": self.window.y0,
+                "size": self.window.size,
+            },
         }
 
 
@@ -144,6 +176,21 @@ def _uniform_scale(input_size: tuple[int, int], size: tuple[int, int]) -> float:
     return scale
 
 
+def with_kitti_window(geometry: StereoGeometry) -> StereoGeometry:
+    """``geometry`` followed by the KITTI-size window (P0 / P1 moved exactly with it)."""
+    from calib.rectify import kitti_window
+
+    window = kitti_window(geometry.P0, geometry.size)
+    return dataclasses.replace(
+        geometry,
+        size=window.size,
+        P0=window.projection(geometry.P0),
+        P1=window.projection(geometry.P1),
+        window=window,
+        unwindowed_size=geometry.size,
+    )
+
+
 def build_geometry(
     left: CameraModel,
     right: CameraModel,
@@ -152,6 +199,7 @@ def build_geometry(
     rectify: str = "auto",
     size: tuple[int, int] | None = None,
     alpha: float = 0.0,
+    kitti_size: bool = False,
 ) -> StereoGeometry:
     """Decide and build the output geometry.
 
@@ -162,6 +210,7 @@ def build_geometry(
         rectify: ``auto`` (pass already-rectified streams through, rectify the others), ``on``, ``off``.
         size: output (w, h); None keeps the input size.
         alpha: rectification zoom (0 only valid pixels, 1 all source pixels).
+        kitti_size: finish with :func:`calib.rectify.kitti_window` (KITTI's fx, 1220 x 370).
 
     Raises:
         CalibrationError: no usable stereo extrinsics, or an inconsistent calibration.
@@ -194,7 +243,7 @@ def build_geometry(
             P0, P1 = scale_projection(P0, scale), scale_projection(P1, scale)
         if not baseline > 0:
             raise CalibrationError(f"stereo baseline must be positive, got {baseline} m")
-        return StereoGeometry(
+        plain = StereoGeometry(
             mode="passthrough",
             input_size=left.size,
             size=out_size,
@@ -203,6 +252,7 @@ def build_geometry(
             baseline_m=baseline,
             T_rect_left=np.eye(4),
         )
+        return with_kitti_window(plain) if kitti_size else plain
     T = T_right_left if T_right_left is not None else extrinsics_from_camera_infos(left, right)
     if T is None:
         raise CalibrationError(
@@ -213,7 +263,7 @@ def build_geometry(
     raw_left = CameraModel(left.width, left.height, left.K, left.D, left.model)
     raw_right = CameraModel(right.width, right.height, right.K, right.D, right.model)
     rect = rectify_stereo(raw_left, raw_right, np.asarray(T, np.float64), size=size, alpha=alpha)
-    return StereoGeometry(
+    rectified_geometry = StereoGeometry(
         mode="rectify",
         input_size=left.size,
         size=rect.size,
@@ -223,6 +273,7 @@ def build_geometry(
         T_rect_left=rect.T_rect_left,
         rectification=rect,
     )
+    return with_kitti_window(rectified_geometry) if kitti_size else rectified_geometry
 
 
 class FramePipeline:

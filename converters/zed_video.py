@@ -52,6 +52,7 @@ class Zed2KittiConfig:
     duration_s: float | None = None
     fps: float | None = None
     size: tuple[int, int] | None = None
+    kitti_size: bool = False
     depth: str = "none"
     alpha: float = 0.0
     lidar_name: str = "sgbm"
@@ -244,7 +245,13 @@ def convert_zed(
                 f"{width}x{height} (side-by-side {2 * width}x{height})"
             )
         geometry = build_geometry(
-            zed.left, zed.right, zed.T_right_left, rectify="on", size=config.size, alpha=config.alpha
+            zed.left,
+            zed.right,
+            zed.T_right_left,
+            rectify="on",
+            size=config.size,
+            alpha=config.alpha,
+            kitti_size=config.kitti_size,
         )
         calib = geometry.kitti_calib()
         if existing:

@@ -8,7 +8,14 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from occ_ingest.commands.stereo_options import AlphaOption, ForceOption, OutOption, RerunOption, SeqOption
+from occ_ingest.commands.stereo_options import (
+    AlphaOption,
+    ForceOption,
+    KittiSizeOption,
+    OutOption,
+    RerunOption,
+    SeqOption,
+)
 
 
 def bag2kitti(
@@ -42,6 +49,7 @@ def bag2kitti(
     ] = "none",
     every: Annotated[int, typer.Option(help="Keep every N-th pair.")] = 1,
     alpha: AlphaOption = 0.0,
+    kitti_size: KittiSizeOption = False,
     lidar_frame: Annotated[
         str | None, typer.Option(help="TF frame of a LiDAR for Tr (default: found by name in TF).")
     ] = None,
@@ -86,6 +94,7 @@ def bag2kitti(
         right=right,
         rectify=rectify,
         size=parse_size(size),
+        kitti_size=kitti_size,
         max_dt_ns=parse_duration_ns(max_dt),
         depth=depth,
         every=every,

@@ -23,3 +23,12 @@ RerunOption = Annotated[
     ),
 ]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing different output.")]
+KittiSizeOption = Annotated[
+    bool,
+    typer.Option(
+        "--kitti-size",
+        help="Finish with KITTI's geometry for camera-only networks: uniform resize to KITTI's focal length "
+        "(fx 707.09) and a 1220x370 window centred on the principal point (crop, or black padding); "
+        "P0..P3 follow exactly.",
+    ),
+]

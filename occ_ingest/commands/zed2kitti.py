@@ -8,7 +8,14 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from occ_ingest.commands.stereo_options import AlphaOption, ForceOption, OutOption, RerunOption, SeqOption
+from occ_ingest.commands.stereo_options import (
+    AlphaOption,
+    ForceOption,
+    KittiSizeOption,
+    OutOption,
+    RerunOption,
+    SeqOption,
+)
 
 
 def zed2kitti(
@@ -34,6 +41,7 @@ def zed2kitti(
         str, typer.Option(help="none or sgbm (OpenCV stereo matching depth + pseudo-LiDAR).")
     ] = "none",
     alpha: AlphaOption = 0.0,
+    kitti_size: KittiSizeOption = False,
     lidar_name: Annotated[str, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar.")] = "sgbm",
     workers: Annotated[int, typer.Option(help="Worker threads for rectify/encode (0: inline).")] = 2,
     rerun: RerunOption = None,
@@ -60,6 +68,7 @@ def zed2kitti(
         duration_s=duration,
         fps=fps,
         size=parse_size(size),
+        kitti_size=kitti_size,
         depth=depth,
         alpha=alpha,
         lidar_name=lidar_name,
