@@ -132,14 +132,15 @@ class StereoGeometry:
         """A depth image registered to the raw (or already rectified) left image, warped to the
         output left image (nearest neighbour; z is not re-rotated by the rectification)."""
         inner = self.unwindowed_size or self.size
+        depth: NDArray[Any] = depth_m
         if self.mode == "rectify":
             (map1, map2), _ = self.rectification.maps()
-            depth_m = cv2.remap(
+            depth = cv2.remap(
                 depth_m, map1, map2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan
             )
         elif depth_m.shape[1::-1] != inner:
-            depth_m = cv2.resize(depth_m, inner, interpolation=cv2.INTER_NEAREST)
-        return np.asarray(self._windowed(depth_m, cv2.INTER_NEAREST, np.nan), dtype=np.float32)
+            depth = cv2.resize(depth_m, inner, interpolation=cv2.INTER_NEAREST)
+        return np.asarray(self._windowed(depth, cv2.INTER_NEAREST, np.nan), dtype=np.float32)
 
     def describe(self) -> dict[str, Any]:
         """JSON-friendly summary for the manifest."""
