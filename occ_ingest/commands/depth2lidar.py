@@ -54,9 +54,9 @@ def depth2lidar(
     Depth maps of another size than the images get P rescaled per axis, as OccOoD's loader does.
     """
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from converters.depth2lidar import Depth2LidarConfig, depth_to_lidar
+    from occ_ingest.commands.progress import counting_bar
 
     config = Depth2LidarConfig(
         dataset=dataset,
@@ -67,19 +67,8 @@ def depth2lidar(
         max_high=max_high,
         scans=scans,
     )
-    err = Console(stderr=True)
-    with Progress(
-        TextColumn("depth2lidar"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err,
-        transient=True,
-    ) as bar:
-        task = bar.add_task("frames", total=None)
-        result = depth_to_lidar(
-            config, force, lambda done, total: bar.update(task, completed=done, total=total)
-        )
+    with counting_bar("depth2lidar") as advance:
+        result = depth_to_lidar(config, force, advance)
     out = Console(soft_wrap=True)
     if result.skipped:
         out.print(f"{result.folder}: up to date ({result.frames} frames)", markup=False, highlight=False)

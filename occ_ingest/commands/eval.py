@@ -570,8 +570,7 @@ def eval_command(
     GT 255 and .invalid voxels are ignored. Completion metrics need
     semantics or logits. Exact: histogram over distinct scores.
     """
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from occ_ingest.commands.progress import counting_bar
 
     sequences = tuple(s.strip() for item in (seq or []) for s in item.split(",") if s.strip())
     config = EvalConfig(
@@ -591,20 +590,7 @@ def eval_command(
         plot_path=plot,
     )
     check_outputs(config, force)
-    err = Console(stderr=True)
-    with Progress(
-        TextColumn("evaluating"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err,
-        transient=True,
-    ) as bar:
-        task = bar.add_task("eval", total=None)
-
-        def advance(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
+    with counting_bar("evaluating") as advance:
         result = evaluate(config, progress=advance)
     print_table(result)
     if config.json_path is not None:
