@@ -113,3 +113,49 @@ def test_writer_abort_leaves_nothing(tmp_path: Path) -> None:
         writer.write_frame(0, image, image, depth_m=np.ones((4, 6)), points=np.ones((3, 3)))
         raise RuntimeError("interrupted")
     assert not out.exists()
+
+
+def test_depth2lidar_on_a_stereo_folder_equals_the_converters_scans(tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
+    """One implementation: depth2lidar on a bag2kitti-style folder's depth/ PNGs (mm) writes the very
+    scans the stereo writer wrote from the same depth."""
+    from calib.kitti import KittiCalib
+    from occ_ingest.formats.scan import read_scan
+
+    out = tmp_path / "kitti"
+    rng = np.random.default_rng(1)
+    P3 = P.copy()
+    P3[0, 3] = -500.0 * 0.12
+    calib = KittiCalib.from_camera(P, virtual_velodyne_T(0.3), P3)
+    image = np.zeros((480, 640, 3), np.uint8)
+    with KittiStereoWriter(out, "00", lidar_name="sgbm") as writer:
+        for i in range(2):
+            depth = rng.uniform(0.5, 90.0, (480, 640)).astype(np.float32)
+            depth[rng.random((480, 640)) < 0.3] = np.nan
+            depth_mm = depth_to_png_mm(depth)
+            metres = np.where(depth_mm > 0, depth_mm / 1000.0, np.nan)
+            points = depth_to_pseudo_lidar(metres, calib.projections["P2"], calib.T_cam_lidar)
+            writer.write_frame(i, image, image, depth_m=depth, points=points)
+        writer.commit(
+            calib=calib, times_s=np.arange(2) * 0.1, poses=None, command="test", config={}, inputs={}
+        )
+    seq_dir = out / "sequences" / "00"
+    code, _, err = run_cli(
+        "depth2lidar",
+        out,
+        "--seq",
+        "00",
+        "--depth",
+        seq_dir / "depth",
+        "--depth-scale",
+        "1000",
+        "--name",
+        "again",
+    )
+    assert code == 0, err
+    for frame in ("000000", "000001"):
+        ours = read_scan(out / "sequences_again_lidar" / "00" / f"{frame}.bin")
+        theirs = read_scan(out / "sequences_sgbm_lidar" / "00" / f"{frame}.bin")
+        np.testing.assert_array_equal(ours, theirs)
+        assert len(ours) > 100_000
+    code, _, err = run_cli("depth2lidar", out, "--seq", "00", "--depth", "lidar", "--name", "x")
+    assert code == 1 and "a stereo folder has no LiDAR scans; --depth lidar needs --scans DIR" in err
