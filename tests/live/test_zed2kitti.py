@@ -113,3 +113,33 @@ def test_errors(tmp_path: Path, vga: tuple[EurocCam, EurocCam], run_cli) -> None
     code, _, err = run_cli("zed2kitti", video, "--calib", conf, "--out", tmp_path / "out", "--frames", "2")
     assert code == 1 and "rerun with --force" in err
     assert not (tmp_path / "out" / "sequences" / ".00.partial").exists()
+
+
+def test_kitti_size(tmp_path: Path, vga: tuple[EurocCam, EurocCam]) -> None:
+    """--kitti-size end to end: 1220 x 370 PNGs, KITTI's fx in P0..P3, the baseline kept, depth and
+    pseudo-LiDAR on the windowed images."""
+    from calib.rectify import KITTI_FX
+
+    left, right = vga
+    video = write_video(tmp_path / "zed.avi", left, right)
+    conf = write_conf(tmp_path / "SN000.conf", left, right)
+    plain = convert_zed(str(video), conf, tmp_path / "plain", Zed2KittiConfig(frames=1))
+    sized = convert_zed(
+        str(video), conf, tmp_path / "kitti", Zed2KittiConfig(frames=1, kitti_size=True, depth="sgbm")
+    )
+    image = cv2.imread(str(sized.sequence_dir / "image_2" / "000000.png"), cv2.IMREAD_UNCHANGED)
+    assert image.shape[:2] == (370, 1220)
+    depth = cv2.imread(str(sized.sequence_dir / "depth" / "000000.png"), cv2.IMREAD_UNCHANGED)
+    assert depth.shape == (370, 1220)
+    calib = read_calib(sized.sequence_dir / "calib.txt")
+    before = read_calib(plain.sequence_dir / "calib.txt")
+    for key in ("P0", "P1", "P2", "P3"):
+        assert calib.projections[key][0, 0] == pytest.approx(KITTI_FX)
+    baseline = -calib.projections["P3"][0, 3] / calib.projections["P3"][0, 0]
+    assert baseline == pytest.approx(
+        -before.projections["P3"][0, 3] / before.projections["P3"][0, 0], rel=1e-9
+    )
+    np.testing.assert_allclose(calib.T_cam_lidar, before.T_cam_lidar)
+    manifest = json.loads((sized.sequence_dir / "manifest.json").read_text())
+    assert manifest["geometry"]["kitti_size"]["size"] == [1220, 370]
+    assert (tmp_path / "kitti" / "sequences_sgbm_lidar" / "00" / "000000.bin").stat().st_size > 0
