@@ -274,3 +274,28 @@ def test_semantickitti_names() -> None:
 
     with pytest.raises(ConfigError, match="sequences 01, 1 all become 01"):
         semantickitti_names(["1", "01"])
+
+
+def test_export_copy_and_bad_inputs(sample: tuple[Path, Path], tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
+    _, data_root = sample
+    out = tmp_path / "copied"
+    code, _, err = run_cli("export", data_root, "--out", out, "--copy", "--seq", SEQ, "--label-map", "stu")
+    assert code == 0, err
+    voxels = out / "sequences" / SEQ / "voxels"
+    assert voxels.is_dir() and not voxels.is_symlink()
+    assert (voxels / "000005.label").read_bytes() == (
+        data_root / SEQ / "voxels" / "000005.label"
+    ).read_bytes()
+    assert yaml.safe_load((out / "datacfg.yaml").read_text())["name"] == "stu"
+    cases = [
+        ((tmp_path, "--out", tmp_path / "a"), "no <seq>/voxels/ folders"),
+        ((data_root, "--out", tmp_path / "b", "--seq", "7"), "7/voxels: not found (sequences: 125)"),
+        (
+            (data_root, "--out", tmp_path / "c", "--layout", "kitti360"),
+            "--layout must be one of semantickitti",
+        ),
+    ]
+    for args, message in cases:
+        code, _, err = run_cli("export", *args)
+        assert code == 1 and message in err and err.count("error:") == 1, err
+    assert not any((tmp_path / n).exists() for n in "abc")
