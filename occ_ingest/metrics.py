@@ -351,13 +351,18 @@ def occood_auprc(
     tp0 = np.cumsum(pos) - pos
     fp0 = np.cumsum(neg) - neg
     denominator = 2 * int(original_positives)
-    if denominator <= 0 or pos.size == 0:
+    if denominator <= 0 or counts.n_pos == 0:
         nan = float("nan")
         return OccoodAuprc(nan, tie_order, nan, nan, denominator, nan)
+    # Only scores held by positives add area; where no negative shares the score both orders agree.
+    with_pos = pos > 0
+    tp0, fp0, pos, neg = tp0[with_pos], fp0[with_pos], pos[with_pos], neg[with_pos]
     neg_first = _positive_run_area(tp0, fp0 + neg, pos)
-    pos_first = _positive_run_area(tp0, fp0, pos)
+    pos_first = neg_first.copy()
+    mixed = neg > 0
+    pos_first[mixed] = _positive_run_area(tp0[mixed], fp0[mixed], pos[mixed])
     low, high = np.minimum(neg_first, pos_first), np.maximum(neg_first, pos_first)
-    if tp0[0] + fp0[0] == 0 and pos[0] > 0 and neg[0] > 0:
+    if tp0[0] + fp0[0] == 0 and neg[0] > 0:
         # The first group starts the ranking: its first voxel adds no area, so the extremes are
         # over which label comes first, then either extreme order of the rest.
         one = np.ones(1, dtype=np.int64)
@@ -377,7 +382,7 @@ def occood_auprc(
         low=float(low.sum() * scale),
         high=float(high.sum() * scale),
         normaliser=denominator,
-        max_recall=float(pos.sum() / denominator),
+        max_recall=float(counts.n_pos / denominator),
     )
 
 
