@@ -198,6 +198,16 @@ def test_rectified_stream_passes_through_and_resizes(
     assert read_gray(half.sequence_dir / "image_3" / "000000.png").shape == (240, 376)
     with pytest.raises(ConfigError, match="changes the aspect ratio"):
         convert_bag([bag], tmp_path / "bad", Bag2KittiConfig(size=(376, 300)))
+    # --kitti-size: KITTI's fx and 1220 x 370, P2 / P3 exactly those of the window
+    from calib.rectify import KITTI_FX, kitti_window
+
+    kitti = convert_bag([bag], tmp_path / "kitti", Bag2KittiConfig(kitti_size=True))
+    window = kitti_window(rect.P0, (752, 480))
+    calib = read_calib(kitti.sequence_dir / "calib.txt")
+    np.testing.assert_allclose(calib.projections["P2"], window.projection(rect.P0), atol=1e-9)
+    np.testing.assert_allclose(calib.projections["P3"], window.projection(rect.P1), atol=1e-9)
+    assert calib.projections["P2"][0, 0] == pytest.approx(KITTI_FX)
+    assert read_gray(kitti.sequence_dir / "image_2" / "000000.png").shape == (370, 1220)
 
 
 def test_depth_topic_and_pseudo_lidar(tmp_path: Path, euroc: tuple[EurocCam, EurocCam]) -> None:
