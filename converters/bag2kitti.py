@@ -25,6 +25,7 @@ from converters.stereo_pairing import PairingStats, StereoPairer
 from converters.stereo_rerun import check_rrd_target, stereo_output
 from converters.tf_poses import FIXED_FRAMES, TfBuffer, fixed_frame, interpolate_poses, kitti_camera_poses
 from occ_ingest.errors import CalibrationError, ConfigError, InputError
+from occ_ingest.stereo_depth import PSEUDO_LIDAR_CONVENTION
 
 F64 = NDArray[np.float64]
 LIDAR_FRAME_PATTERN = re.compile(r"velodyne|lidar|os_sensor|os_lidar|ouster|livox|hesai|rslidar|pandar", re.I)
@@ -63,6 +64,7 @@ class Bag2KittiConfig:
     right: str | None = None
     rectify: str = "auto"
     size: tuple[int, int] | None = None
+    kitti_size: bool = False
     max_dt_ns: int = 5_000_000
     depth: str = "none"
     every: int = 1
@@ -317,7 +319,13 @@ def convert_bag(
         right_frame = str(first_right.header.frame_id).lstrip("/")
         T_right_left = _extrinsics(transforms, left_frame, right_frame)
         geometry = build_geometry(
-            left_cam, right_cam, T_right_left, rectify=config.rectify, size=config.size, alpha=config.alpha
+            left_cam,
+            right_cam,
+            T_right_left,
+            rectify=config.rectify,
+            size=config.size,
+            alpha=config.alpha,
+            kitti_size=config.kitti_size,
         )
         T_cam0_lidar, lidar_frame = _lidar_T(transforms, left_frame, geometry, config.lidar_frame)
         calib = geometry.kitti_calib(T_cam0_lidar)
@@ -479,7 +487,11 @@ def convert_bag(
                 if lidar_frame
                 else "virtual velodyne (x fwd, y left, z up)",
                 poses_source=poses_source,
-                pseudo_lidar={"source": lidar_source, "folder": f"sequences_{lidar_name}_lidar"}
+                pseudo_lidar={
+                    "source": lidar_source,
+                    "folder": f"sequences_{lidar_name}_lidar",
+                    "convention": PSEUDO_LIDAR_CONVENTION,
+                }
                 if lidar_name
                 else None,
                 first_stamp_ns=stamps[0],

@@ -36,6 +36,8 @@ COMMAND_MODULES = (
     "calib",
     "eval",
     "augment",
+    "depth2lidar",
+    "export",
 )
 
 app = typer.Typer(

@@ -12,6 +12,7 @@ from occ_ingest.commands.lidar_options import JobsOption
 from occ_ingest.commands.stereo_options import (
     AlphaOption,
     ForceOption,
+    KittiSizeOption,
     OutOption,
     RerunOption,
     SeqOption,
@@ -51,6 +52,7 @@ def bag2kitti(
     ] = "none",
     every: Annotated[int, typer.Option(help="Keep every N-th pair.")] = 1,
     alpha: AlphaOption = 0.0,
+    kitti_size: KittiSizeOption = False,
     lidar_frame: Annotated[
         str | None, typer.Option(help="TF frame of a LiDAR for Tr (default: found by name in TF).")
     ] = None,
@@ -96,6 +98,7 @@ def bag2kitti(
         right=right,
         rectify=rectify,
         size=parse_size(size),
+        kitti_size=kitti_size,
         max_dt_ns=parse_duration_ns(max_dt),
         depth=depth,
         every=every,

@@ -12,6 +12,7 @@ from occ_ingest.commands.lidar_options import JobsOption
 from occ_ingest.commands.stereo_options import (
     AlphaOption,
     ForceOption,
+    KittiSizeOption,
     OutOption,
     RerunOption,
     SeqOption,
@@ -43,6 +44,7 @@ def zed2kitti(
         str, typer.Option(help="none or sgbm (OpenCV stereo matching depth + pseudo-LiDAR).")
     ] = "none",
     alpha: AlphaOption = 0.0,
+    kitti_size: KittiSizeOption = False,
     lidar_name: Annotated[str, typer.Option(help="Pseudo-LiDAR folder DIR/sequences_<name>_lidar.")] = "sgbm",
     jobs: JobsOption = None,
     workers: WorkersOption = None,
@@ -70,6 +72,7 @@ def zed2kitti(
         duration_s=duration,
         fps=fps,
         size=parse_size(size),
+        kitti_size=kitti_size,
         depth=depth,
         alpha=alpha,
         lidar_name=lidar_name,

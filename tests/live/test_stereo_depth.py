@@ -10,38 +10,64 @@ import pytest
 from calib.rectify import virtual_velodyne_T
 from converters.kitti_stereo import KittiStereoWriter, depth_to_png_mm, read_depth_png
 from occ_ingest.errors import ConfigError, FormatError
-from occ_ingest.grid import SEMANTIC_KITTI_GRID
-from occ_ingest.stereo_depth import SgbmConfig, depth_to_points, disparity_to_depth, sgbm_depth
+from occ_ingest.stereo_depth import (
+    SgbmConfig,
+    depth_to_pseudo_lidar,
+    disparity_to_depth,
+    project_to_depth_map,
+    sgbm_depth,
+)
 
 P = np.array([[500.0, 0, 320, 0], [0, 500.0, 240, 0], [0, 0, 1, 0]])
 
 
-def test_depth_to_points_golden_values() -> None:
+def test_pseudo_lidar_golden_values() -> None:
     depth = np.full((480, 640), np.nan)
     depth[240, 320] = 10.0  # principal point: straight ahead
     depth[240, 420] = 5.0  # 100 px right: x_cam = 1 m
     depth[140, 320] = 5.0  # 100 px up: y_cam = -1 m
-    points = depth_to_points(depth, P, virtual_velodyne_T())
-    expected = {(10.0, 0.0, 0.0), (5.0, -1.0, 0.0), (5.0, 0.0, 1.0)}  # velodyne x fwd, y left, z up
-    assert {tuple(np.round(p, 6)) for p in points.tolist()} == expected
-    assert points.dtype == np.float32
+    scan = depth_to_pseudo_lidar(depth, P, virtual_velodyne_T())
+    # velodyne x fwd, y left, z up; row-major pixel order; 4th column ones
+    np.testing.assert_allclose(
+        scan, [[5.0, 0.0, 1.0, 1.0], [10.0, 0.0, 0.0, 1.0], [5.0, -1.0, 0.0, 1.0]], atol=1e-6
+    )
+    assert scan.dtype == np.float32
 
 
-def test_points_honour_tr_translation_offset_and_volume() -> None:
+def test_pseudo_lidar_keeps_x_ahead_and_z_below_max_high() -> None:
     depth = np.full((480, 640), np.nan)
     depth[240, 320] = 10.0
-    depth[240, 321] = 60.0  # beyond x = 51.2 m: cropped
+    depth[240, 321] = 60.0  # beyond the 51.2 m volume: kept (OccOoD / SGN do not crop to it)
+    depth[0, 320] = 100.0  # 240 px up at 100 m: z = 48 m
     Tr = virtual_velodyne_T(1.0)  # velodyne 1 m above the camera
-    points = depth_to_points(depth, P, Tr)
-    np.testing.assert_allclose(points, [[10.0, 0.0, -1.0]], atol=1e-6)
-    assert len(depth_to_points(depth, P, Tr, grid=None)) == 2
-    # a right camera (P[0,3] = -fx B) is shifted back to camera 0, as SGN's kitti_util does
+    scan = depth_to_pseudo_lidar(depth, P, Tr)
+    np.testing.assert_allclose(
+        scan[:, :3], [[100.0, 0.0, 47.0], [10.0, 0.0, -1.0], [60.0, -0.12, -1.0]], atol=1e-5
+    )
+    assert len(depth_to_pseudo_lidar(depth, P, Tr, max_high=40.0)) == 2
+    # a camera looking backwards: x < 0 everywhere, nothing kept
+    back = Tr.copy()
+    back[:3, :3] = Tr[:3, :3] @ np.diag([-1.0, 1.0, -1.0])
+    assert len(depth_to_pseudo_lidar(depth, P, back)) == 0
+    # a right camera (P[0,3] = -fx B) is shifted back to camera 0, as kitti_util's b_x does
     P3 = P.copy()
     P3[0, 3] = -500.0 * 0.5
     np.testing.assert_allclose(
-        depth_to_points(depth, P3, virtual_velodyne_T())[0], [10.0, -0.5, 0.0], atol=1e-6
+        depth_to_pseudo_lidar(depth, P3, virtual_velodyne_T())[1, :3], [10.0, -0.5, 0.0], atol=1e-6
     )
-    assert SEMANTIC_KITTI_GRID.max_corner[0] == pytest.approx(51.2)
+
+
+def test_project_to_depth_map_inverts_the_back_projection() -> None:
+    Tr = virtual_velodyne_T(1.0)
+    depth = np.full((48, 64), np.nan, dtype=np.float32)
+    depth[10:30, 5:60] = np.linspace(3.0, 40.0, 20 * 55).reshape(20, 55)
+    P_small = np.array([[50.0, 0, 32, 2.0], [0, 50.0, 24, 0], [0, 0, 1, 0]])
+    scan = depth_to_pseudo_lidar(depth, P_small, Tr)
+    back = project_to_depth_map(scan, P_small, Tr, (64, 48))
+    np.testing.assert_allclose(back, depth, rtol=1e-6)
+    # the nearest point wins a pixel
+    two = np.array([[10.0, 0.0, -1.0], [20.0, 0.0, -1.0]])
+    assert np.nanmax(project_to_depth_map(two, P_small, Tr, (64, 48))) == pytest.approx(10.0)
 
 
 def test_sgbm_recovers_a_known_disparity() -> None:
@@ -87,3 +113,49 @@ def test_writer_abort_leaves_nothing(tmp_path: Path) -> None:
         writer.write_frame(0, image, image, depth_m=np.ones((4, 6)), points=np.ones((3, 3)))
         raise RuntimeError("interrupted")
     assert not out.exists()
+
+
+def test_depth2lidar_on_a_stereo_folder_equals_the_converters_scans(tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
+    """One implementation: depth2lidar on a bag2kitti-style folder's depth/ PNGs (mm) writes the very
+    scans the stereo writer wrote from the same depth."""
+    from calib.kitti import KittiCalib
+    from occ_ingest.formats.scan import read_scan
+
+    out = tmp_path / "kitti"
+    rng = np.random.default_rng(1)
+    P3 = P.copy()
+    P3[0, 3] = -500.0 * 0.12
+    calib = KittiCalib.from_camera(P, virtual_velodyne_T(0.3), P3)
+    image = np.zeros((480, 640, 3), np.uint8)
+    with KittiStereoWriter(out, "00", lidar_name="sgbm") as writer:
+        for i in range(2):
+            depth = rng.uniform(0.5, 90.0, (480, 640)).astype(np.float32)
+            depth[rng.random((480, 640)) < 0.3] = np.nan
+            depth_mm = depth_to_png_mm(depth)
+            metres = np.where(depth_mm > 0, depth_mm / 1000.0, np.nan)
+            points = depth_to_pseudo_lidar(metres, calib.projections["P2"], calib.T_cam_lidar)
+            writer.write_frame(i, image, image, depth_m=depth, points=points)
+        writer.commit(
+            calib=calib, times_s=np.arange(2) * 0.1, poses=None, command="test", config={}, inputs={}
+        )
+    seq_dir = out / "sequences" / "00"
+    code, _, err = run_cli(
+        "depth2lidar",
+        out,
+        "--seq",
+        "00",
+        "--depth",
+        seq_dir / "depth",
+        "--depth-scale",
+        "1000",
+        "--name",
+        "again",
+    )
+    assert code == 0, err
+    for frame in ("000000", "000001"):
+        ours = read_scan(out / "sequences_again_lidar" / "00" / f"{frame}.bin")
+        theirs = read_scan(out / "sequences_sgbm_lidar" / "00" / f"{frame}.bin")
+        np.testing.assert_array_equal(ours, theirs)
+        assert len(ours) > 100_000
+    code, _, err = run_cli("depth2lidar", out, "--seq", "00", "--depth", "lidar", "--name", "x")
+    assert code == 1 and "a stereo folder has no LiDAR scans; --depth lidar needs --scans DIR" in err
