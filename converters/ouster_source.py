@@ -162,12 +162,15 @@ class _Monotonic:
 
 
 class OusterRecordingSource:
-    """An Ouster pcap (with its metadata JSON) or OSF file; see the module docstring for conventions."""
+    """An Ouster pcap (with its metadata JSON) or OSF file; see the module docstring for conventions.
+
+    Pickled as its paths: an unpickled copy (a process worker) opens and indexes the file itself.
+    """
 
     def __init__(self, path: Path, meta: Path | None, labels: Path | None = None) -> None:
         self.path = path
         self.meta = meta
-        self.name = path.name
+        self.name = path.stem
         self._labels = labels
         self._recording = Recording(path, meta)
         self._order = _Monotonic(str(path))
@@ -178,6 +181,9 @@ class OusterRecordingSource:
                 f"{sensor.packet_size}-byte packets, init_id {sensor.info.init_id}): metadata of "
                 "another sensor, mode or session?"
             )
+
+    def __reduce__(self) -> tuple[type[OusterRecordingSource], tuple[Path, Path | None, Path | None]]:
+        return OusterRecordingSource, (self.path, self.meta, self._labels)
 
     def __len__(self) -> int:
         return len(self._recording)
@@ -242,11 +248,19 @@ class OusterPacketBagSource:
     """A raw ``ouster_ros`` recording: lidar packets of one topic, batched into frames.
 
     The bag is indexed once when opened (frame id of every packet); ``scan(i)`` reads the packets of
-    frame ``i`` only. A frame with packets missing keeps the columns it has.
+    frame ``i`` only. A frame with packets missing keeps the columns it has. Pickled as the bag's
+    paths, the metadata JSON and the index: an unpickled copy (a process worker) reopens the bag.
     """
 
-    def __init__(self, bag: BagSource, topic: str, sensor: SensorModel, labels: Path | None = None) -> None:
-        self.name = Path(bag.paths[0]).name
+    def __init__(
+        self,
+        bag: BagSource,
+        topic: str,
+        sensor: SensorModel,
+        labels: Path | None = None,
+        frames: list[_PacketFrame] | None = None,
+    ) -> None:
+        self.name = bag.name
         self.topic = topic
         self._bag = bag
         self._sensor = sensor
@@ -254,9 +268,14 @@ class OusterPacketBagSource:
         self._assembler = PacketAssembler(sensor)
         self._where = f"{bag.label} {topic}"
         self._order = _Monotonic(self._where)
-        self._frames = self._index()
+        self._frames = self._index() if frames is None else frames
         if not self._frames:
             raise FormatError(f"{self._where}: no lidar packets")
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        sensor = self._sensor
+        state = (self._bag.paths, self.topic, sensor.info.to_json_string(), sensor.origin, self._labels)
+        return _reopen_packet_bag, (*state, self._frames)
 
     def _buffers(self, start_ns: int | None, stop_ns: int | None) -> Iterator[tuple[int, NDArray[np.uint8]]]:
         for _, stamp, raw in self._bag.raw_messages([self.topic], start_ns, stop_ns):
@@ -305,6 +324,13 @@ class OusterPacketBagSource:
 
     def close(self) -> None:
         self._bag.__exit__()
+
+
+def _reopen_packet_bag(
+    paths: list[Path], topic: str, meta_json: str, origin: str, labels: Path | None, frames: list[_PacketFrame]
+) -> OusterPacketBagSource:
+    bag = BagSource(paths).__enter__()
+    return OusterPacketBagSource(bag, topic, SensorModel.from_json(meta_json, origin), labels, frames)
 
 
 def open_ouster_bag(bag: BagSource, topic: str, options: SourceOptions) -> OusterPacketBagSource:

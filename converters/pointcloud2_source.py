@@ -195,21 +195,32 @@ class PointCloud2BagSource:
 
     Nothing is read when opened (the count is the bag's); reading in order streams the topic, and
     every message read is remembered (bag time, header stamp) so that going back seeks by bag time.
-    A header stamp earlier than the one before raises when that message is first reached.
+    A header stamp earlier than the one before raises when that message is first reached. Pickled
+    as the bag's paths and the messages seen: an unpickled copy (a process worker) reopens the bag.
     """
 
-    def __init__(self, bag: BagSource, topic: str, count: int, labels: Path | None = None) -> None:
-        self.name = Path(bag.paths[0]).name
+    def __init__(
+        self,
+        bag: BagSource,
+        topic: str,
+        count: int,
+        labels: Path | None = None,
+        seen: list[_Message] | None = None,
+    ) -> None:
+        self.name = bag.name
         self.topic = topic
         self._bag = bag
         self._labels = labels
         self._where = f"{bag.label} {topic}"
         self._count = count
-        self._seen: list[_Message] = []
+        self._seen: list[_Message] = [] if seen is None else seen
         self._cursor: Iterator[tuple[str, int, bytes]] | None = None
         self._next = 0  # index of the message the cursor yields next
         if count == 0:
             raise InputError(f"{self._where}: topic has no messages")
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        return _reopen_cloud_bag, (self._bag.paths, self.topic, self._count, self._labels, list(self._seen))
 
     def __len__(self) -> int:
         return self._count
@@ -271,6 +282,12 @@ class PointCloud2BagSource:
     def close(self) -> None:
         self._cursor = None
         self._bag.__exit__()
+
+
+def _reopen_cloud_bag(
+    paths: list[Path], topic: str, count: int, labels: Path | None, seen: list[_Message]
+) -> PointCloud2BagSource:
+    return PointCloud2BagSource(BagSource(paths).__enter__(), topic, count, labels, seen)
 
 
 def open_rosbag_lidar(path: Path, options: SourceOptions) -> PointCloud2BagSource | OusterPacketBagSource:

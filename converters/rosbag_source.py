@@ -114,6 +114,15 @@ class BagSource:
         return self._reader
 
     @property
+    def name(self) -> str:
+        """Short name of the recording: a bag file's stem, a ROS 2 bag folder's name, or the folder
+        of a split bag."""
+        if len(self.paths) > 1:
+            return self.paths[0].parent.name
+        path = self.paths[0]
+        return path.stem if path.is_file() else path.name
+
+    @property
     def is_ros1(self) -> bool:
         return not self.reader.is2
 

@@ -98,7 +98,7 @@ def test_voxelize_bad_options_fail_with_one_line(run_cli: RunCli, root: Path, tm
     for args, message in [
         (("--executor", "cluster"), "error: --executor must be one of auto, inline, threads, processes"),
         (("--jobs", "0"), "error: --jobs must be >= 1, got 0"),
-        (("--source", "lidar9000"), "error: unknown source 'lidar9000' (known: folder)"),
+        (("--source", "lidar9000"), "error: unknown source 'lidar9000' (known: folder, ouster, rosbag)"),
     ]:
         code, _, err = run_cli("voxelize", root, "--out", tmp_path / "o", *args)
         assert code == 1 and err.strip().splitlines() == [message + err.strip().removeprefix(message)], err
