@@ -76,7 +76,7 @@ def visibility_ratio(root: Path) -> tuple[float, float]:
 
     sequence = open_sequence(root, "bench")
     config = VoxelizeConfig(poses="file")
-    poses, _ = load_or_estimate_poses(sequence, config, len(sequence.scans))
+    poses, _, _ = load_or_estimate_poses(sequence, config, len(sequence.scans))
     window = list(range(min(71, len(sequence.scans))))
     scans = {s: gate_scan(sequence.scan(s), config.scan_filter, str(sequence.scans[s])) for s in window}
     vote = VoxelVote(config.grid, np.unique(np.concatenate([scans[s].label_values for s in window])))

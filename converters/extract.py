@@ -87,7 +87,7 @@ def extract(
     calib = calib or KittiCalib.from_camera(np.eye(3, 4), np.eye(4))
     if config.poses != "none":
         voxelize_config = VoxelizeConfig(poses=config.poses, odometry=config.odometry)
-        poses, _ = load_or_estimate_poses(
+        poses, _, _ = load_or_estimate_poses(
             source,
             voxelize_config,
             n_scans,

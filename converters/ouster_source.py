@@ -327,7 +327,12 @@ class OusterPacketBagSource:
 
 
 def _reopen_packet_bag(
-    paths: list[Path], topic: str, meta_json: str, origin: str, labels: Path | None, frames: list[_PacketFrame]
+    paths: list[Path],
+    topic: str,
+    meta_json: str,
+    origin: str,
+    labels: Path | None,
+    frames: list[_PacketFrame],
 ) -> OusterPacketBagSource:
     bag = BagSource(paths).__enter__()
     return OusterPacketBagSource(bag, topic, SensorModel.from_json(meta_json, origin), labels, frames)

@@ -39,7 +39,7 @@ from occ_ingest.formats.times import write_times
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import load_label_map
 from occ_ingest.manifest import config_digest, read_manifest, write_manifest
-from occ_ingest.odometry import LidarOdometry, OdometryConfig, PoseJump, implausible_steps
+from occ_ingest.odometry import LidarOdometry, OdometryConfig, PoseJump, deskew, implausible_steps
 from occ_ingest.scan_source import HasCalib, HasCamera, HasPoses, HasTimes, NamesScans, Scan, ScanSource
 from occ_ingest.vaa_stu import FrameGrids, VaaStuLayout
 from occ_ingest.visibility import VISIBILITY_MODES, VisibilityMode, occluded_and_invalid
@@ -65,7 +65,9 @@ class VoxelizeConfig:
         scan_filter: per-scan range gate and ego box.
         poses: ``file`` (the source's recorded poses), ``kiss-icp``, or ``auto`` (file when the
             source has poses, else kiss-icp).
-        odometry: kiss-icp settings.
+        odometry: kiss-icp settings. ``odometry.deskew`` deskews scans that carry per-point times
+            when the poses come from kiss-icp: kiss-icp then estimates each scan's pose at its last
+            point, and the aggregated points are moved into that pose's frame (:func:`gate_scan`).
         frames: (start, end) scan-index range of the output frames, end exclusive (None: to the
             last scan); None = all.
         label_map: built-in name or YAML path for the ``*_1_X.npy`` targets.
@@ -212,8 +214,26 @@ def scan_origin(source: ScanSource, index: int) -> str:
     return source.scan_origin(index) if isinstance(source, NamesScans) else f"{source.name} scan {index}"
 
 
-def gate_scan(scan: Scan, scan_filter: ScanFilter, origin: str) -> GatedScan:
-    """Drop non-finite points and those the range gate and ego box reject; index the raw ids."""
+def deskewed_points(scan: Scan, motion: NDArray[np.float64], origin: str) -> NDArray[np.float32]:
+    """(N, 3) points of ``scan`` moved into the LiDAR frame at its last point, as kiss-icp deskewed
+    it with ``motion`` (its frame-to-frame motion, (4, 4)); non-finite rows stay as they are."""
+    if scan.point_times is None:
+        raise InputError(f"{origin}: no per-point times to deskew with (a scan of a deskewed sequence)")
+    finite = finite_rows(scan.points)
+    moved = scan.points.copy()
+    # The times of the finite points, as the odometry normalised them for kiss-icp.
+    moved[finite] = deskew(scan.points[finite], scan.point_times[finite], motion)
+    return moved
+
+
+def gate_scan(
+    scan: Scan, scan_filter: ScanFilter, origin: str, motion: NDArray[np.float64] | None = None
+) -> GatedScan:
+    """Drop non-finite points and those the range gate and ego box reject; index the raw ids.
+
+    ``motion``: deskew the kept points (:func:`deskewed_points`); the gates apply to the raw
+    points, where the ego vehicle stays inside its box.
+    """
     xyz = scan.points
     n_raw = len(scan)
     labels = scan.labels if scan.labels is not None else np.zeros(n_raw, dtype=np.uint16)
@@ -221,6 +241,8 @@ def gate_scan(scan: Scan, scan_filter: ScanFilter, origin: str) -> GatedScan:
     if n_finite == 0:
         raise InputError(f"{origin}: no finite points")
     keep = scan_filter.keep(xyz)  # non-finite rows fail the gates
+    if motion is not None:
+        xyz = deskewed_points(scan, motion, origin)
     kept_labels = labels[keep]
     # The distinct raw ids and each point's index among them (np.unique without its sort).
     values = np.flatnonzero(np.bincount(kept_labels))
@@ -287,12 +309,16 @@ class ScanWindow:
     """Gated scans of the frames in progress: each scan is read and gated once per process.
 
     Thread-safe (the thread executor shares one). Frames start in increasing order, so once no
-    frame in progress starts below scan k, no later one needs k: it is dropped.
+    frame in progress starts below scan k, no later one needs k: it is dropped. ``motions``:
+    (N, 4, 4) kiss-icp deskew motion of each scan, or None (not deskewed).
     """
 
-    def __init__(self, source: ScanSource, scan_filter: ScanFilter) -> None:
+    def __init__(
+        self, source: ScanSource, scan_filter: ScanFilter, motions: NDArray[np.float64] | None = None
+    ) -> None:
         self.source = source
         self.scan_filter = scan_filter
+        self.motions = motions
         self._lock = threading.Lock()
         self._scans: dict[int, GatedScan] = {}
         self._active: list[int] = []
@@ -301,9 +327,10 @@ class ScanWindow:
     def get(self, index: int, timer: StageTimer) -> GatedScan:
         with self._lock:
             if index not in self._scans:
+                motion = None if self.motions is None else self.motions[index]
                 with timer("read"):
                     self._scans[index] = gate_scan(
-                        self.source.scan(index), self.scan_filter, scan_origin(self.source, index)
+                        self.source.scan(index), self.scan_filter, scan_origin(self.source, index), motion
                     )
             return self._scans[index]
 
@@ -335,20 +362,30 @@ class FrameOutcome:
     seconds: dict[str, float]
 
 
-class FrameWorker:
-    """What an executor runs per frame. Picklable: a process gets (source, poses, config) once and
-    builds its own :class:`ScanWindow`."""
+WorkerState = tuple[ScanSource, NDArray[np.float64], VoxelizeConfig, NDArray[np.float64] | None]
 
-    def __init__(self, source: ScanSource, poses: NDArray[np.float64], config: VoxelizeConfig) -> None:
+
+class FrameWorker:
+    """What an executor runs per frame. Picklable: a process gets (source, poses, config, deskew
+    motions) once and builds its own :class:`ScanWindow`."""
+
+    def __init__(
+        self,
+        source: ScanSource,
+        poses: NDArray[np.float64],
+        config: VoxelizeConfig,
+        motions: NDArray[np.float64] | None = None,
+    ) -> None:
         self.source = source
         self.poses = poses
         self.config = config
-        self._window = ScanWindow(source, config.scan_filter)
+        self.motions = motions
+        self._window = ScanWindow(source, config.scan_filter, motions)
 
-    def __getstate__(self) -> tuple[ScanSource, NDArray[np.float64], VoxelizeConfig]:
-        return self.source, self.poses, self.config
+    def __getstate__(self) -> WorkerState:
+        return self.source, self.poses, self.config, self.motions
 
-    def __setstate__(self, state: tuple[ScanSource, NDArray[np.float64], VoxelizeConfig]) -> None:
+    def __setstate__(self, state: WorkerState) -> None:
         self.__init__(*state)  # type: ignore[misc]
 
     def __call__(self, job: FrameJob) -> FrameOutcome:
@@ -392,28 +429,35 @@ def load_or_estimate_poses(
     config: VoxelizeConfig,
     n_needed: int,
     on_scan: Callable[[int], None] | None = None,
-) -> tuple[NDArray[np.float64], str]:
-    """(N, 4, 4) LiDAR poses (world = scan 0) for the first ``n_needed`` scans, and their source
-    (``file``: every scan's recorded pose; ``kiss-icp``)."""
+) -> tuple[NDArray[np.float64], str, NDArray[np.float64] | None]:
+    """(N, 4, 4) LiDAR poses (world = scan 0) for the first ``n_needed`` scans, their source
+    (``file``: every scan's recorded pose; ``kiss-icp``) and, when kiss-icp deskewed the scans
+    (``config.odometry.deskew`` and scan 0 has per-point times), the (N, 4, 4) motion it deskewed
+    each scan with (else None): those poses are of each scan's last point."""
     recorded = source.poses() if isinstance(source, HasPoses) and config.poses != "kiss-icp" else None
     if config.poses == "file" and recorded is None:
         where = source.poses_origin() if isinstance(source, HasPoses) else source.name
         raise InputError(f"{where}: missing (--poses file needs it; or use --poses kiss-icp)")
     if recorded is not None:
-        return recorded, "file"
-    odometry = LidarOdometry(config.odometry)
-    poses = []
+        return recorded, "file", None
+    first = source.scan(0)
+    deskewing = config.odometry.deskew and first.point_times is not None
+    odometry = LidarOdometry(dataclasses.replace(config.odometry, deskew=deskewing))
+    poses, motions = [], []
     for index in range(n_needed):
-        scan = source.scan(index)
+        scan = first if index == 0 else source.scan(index)
+        if deskewing and scan.point_times is None:
+            raise InputError(f"{scan_origin(source, index)}: no per-point times (scan 0 has them)")
         finite = finite_rows(scan.points)
         times = scan.point_times[finite] if scan.point_times is not None else None
         try:
             poses.append(odometry.register(scan.points[finite], times))
         except InputError as err:  # name the scan in the one-line message
             raise InputError(f"{scan_origin(source, index)}: {err}") from err
+        motions.append(odometry.last_deskew_motion)
         if on_scan is not None:
             on_scan(index)
-    return np.stack(poses), "kiss-icp"
+    return np.stack(poses), "kiss-icp", np.stack(motions) if deskewing else None
 
 
 def _stats_from_files(sink: VaaStuLayout, job: FrameJob, n_points: int) -> FrameStats:
@@ -515,7 +559,7 @@ def run(
     calib = output_calib(source, config, notes)
     timer = StageTimer()
     with timer("odometry"):
-        poses, pose_source = load_or_estimate_poses(
+        poses, pose_source, motions = load_or_estimate_poses(
             source, config, n_needed, lambda i: report("odometry", i + 1, n_needed)
         )
     times = source.times() if isinstance(source, HasTimes) else None
@@ -534,7 +578,7 @@ def run(
     skipped_unlabelled: list[int] = []
     nonfinite: dict[int, int] = {}
     written = reused = 0
-    worker = FrameWorker(source, poses, config)
+    worker = FrameWorker(source, poses, config, motions)
     outcomes = executor.map_ordered(worker, [job for job in jobs if not job.kept])
     with contextlib.closing(outcomes):
         for done, job in enumerate(jobs):
@@ -598,6 +642,7 @@ def run(
             complete=True,
             label_map=label_map.name,
             pose_source=pose_source,
+            deskewed=motions is not None,
             poses_written=len(poses),
             notes=notes,
             pose_jumps=[dataclasses.asdict(j) for j in jumps],

@@ -210,6 +210,7 @@ class VoxelizeOptions:
     jobs: int | None
     executor: str
     force: bool
+    deskew: bool = False  # a voxelize option (stu's scans carry no per-point times)
 
     def config(self) -> VoxelizeConfig:
         """The voxelization config (validated)."""
@@ -228,7 +229,7 @@ class VoxelizeOptions:
                 min_range=self.min_range, max_range=self.max_range, ego_box=parse_ego_box(self.ego_box)
             ),
             poses=self.poses,  # type: ignore[arg-type]  # validated by VoxelizeConfig
-            odometry=OdometryConfig(min_range=self.min_range),
+            odometry=OdometryConfig(min_range=self.min_range, deskew=self.deskew),
             frames=parse_frames(self.frames),
             label_map=self.label_map,
             visibility=self.visibility,  # type: ignore[arg-type]

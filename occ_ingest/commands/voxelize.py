@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Annotated
+
 import typer
 
-from occ_ingest.commands.lidar_options import VoxelizeOptions, convert_with_progress, with_voxelize_options
+from occ_ingest.commands.lidar_options import (
+    PANEL_AGG,
+    VoxelizeOptions,
+    convert_with_progress,
+    with_voxelize_options,
+)
 from occ_ingest.commands.source_options import (
     LabelsOption,
     MetaOption,
@@ -25,6 +33,16 @@ def voxelize(
     topic: TopicOption = None,
     meta: MetaOption = None,
     labels: LabelsOption = None,
+    deskew: Annotated[
+        bool,
+        typer.Option(
+            "--deskew/--no-deskew",
+            help="With kiss-icp poses and per-point times (Ouster, most PointCloud2 drivers): "
+            "motion-compensate each scan to its last point, the instant of its kiss-icp pose, for "
+            "odometry and aggregation alike. No effect on scans without per-point times.",
+            rich_help_panel=PANEL_AGG,
+        ),
+    ] = True,
 ) -> int:
     """Voxelize a LiDAR recording into VAA-STU / SemanticKITTI scene-completion voxels.
 
@@ -33,8 +51,11 @@ def voxelize(
     votes the majority raw label per voxel, traces .occluded/.invalid from the sensor origins and
     writes OUT/<seq>/voxels, OUT/labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt and
     manifest.json. Reruns resume; --jobs / --executor choose where frames are computed (the bytes
-    written do not depend on it).
+    written do not depend on it). SOURCE: a SemanticKITTI/STU folder, an Ouster .pcap (metadata
+    JSON beside it, or --meta) or .osf, a ROS 1/ROS 2/MCAP bag with a PointCloud2 or raw ouster_ros
+    lidar_packets topic (--topic when it has several).
     """
+    options = dataclasses.replace(options, deskew=deskew)
     options.config(), options.execution()  # bad options fail before the source is read
     opened = open_cli_source(source, seq, source_name, topic, meta, labels)
     convert_with_progress(opened, options, "occ-ingest voxelize", seq=seq)
