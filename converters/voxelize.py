@@ -562,6 +562,11 @@ def run(
         poses, pose_source, motions = load_or_estimate_poses(
             source, config, n_needed, lambda i: report("odometry", i + 1, n_needed)
         )
+    if motions is not None:
+        notes.append(
+            "deskewed: each kiss-icp pose is the sensor's at its scan's last point, and the scan's "
+            "points were moved to that instant with kiss-icp's motion"
+        )
     times = source.times() if isinstance(source, HasTimes) else None
     jumps = implausible_steps(
         poses, None if times is None else times[: len(poses)], config.odometry.max_speed
