@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from converters.sources import SOURCES, detect_source, open_source
-from converters.voxelize import gate_scan
+from converters.voxelize import VoxelizeConfig, gate_scan, load_or_estimate_poses
 from occ_ingest.aggregation import ScanFilter
 from occ_ingest.errors import InputError
 from occ_ingest.formats.scan import read_scan
-from occ_ingest.odometry import deskew
+from occ_ingest.odometry import OdometryConfig, deskew
 from occ_ingest.scan_source import Scan, ScanSource
 from tests.pipeline.test_voxelize_cli import contents
 from tests.sources.cloudbags import LAYOUTS, Messages, cloud_records, real_clouds, write_bag
@@ -128,6 +128,38 @@ def test_gate_scan_deskews_the_gated_points_with_the_scans_motion() -> None:
     np.testing.assert_array_equal(gate_scan(scan, gates, "scan").xyz_rows.T, points[gates.keep(points)])
 
 
+class _Scans:
+    """An in-memory source (name, len, scan, describe)."""
+
+    def __init__(self, scans: list[Scan]) -> None:
+        self.name = "memory"
+        self._scans = scans
+
+    def __len__(self) -> int:
+        return len(self._scans)
+
+    def scan(self, index: int) -> Scan:
+        return self._scans[index]
+
+    def describe(self) -> dict[str, object]:
+        return {}
+
+
+def test_deskew_follows_scan_0_and_refuses_a_later_scan_without_times() -> None:
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-30, 30, size=(2000, 3)).astype(np.float32)
+    timed = Scan(points, np.zeros(2000, np.float32), None, 0.0, np.linspace(0, 0.1, 2000))
+    untimed = Scan(points, np.zeros(2000, np.float32), None, 0.1)
+    config = VoxelizeConfig(odometry=OdometryConfig(deskew=True))
+    poses, pose_source, motions = load_or_estimate_poses(_Scans([timed, timed]), config, 2)
+    assert pose_source == "kiss-icp" and motions is not None and motions.shape == (2, 4, 4)
+    assert load_or_estimate_poses(_Scans([untimed, untimed]), config, 2)[2] is None  # nothing to deskew
+    no_deskew = VoxelizeConfig(odometry=OdometryConfig(deskew=False))
+    assert load_or_estimate_poses(_Scans([timed, timed]), no_deskew, 2)[2] is None
+    with pytest.raises(InputError, match=r"^memory scan 1: no per-point times \(scan 0 has them\)"):
+        load_or_estimate_poses(_Scans([timed, untimed]), config, 2)
+
+
 @pytest.mark.usefixtures("sdk")
 def test_pcap_and_osf_voxelize_to_the_same_checked_output(run_cli: RunCli, tmp_path: Path) -> None:
     pcap_out, osf_out = tmp_path / "pcap", tmp_path / "osf"
@@ -142,6 +174,7 @@ def test_pcap_and_osf_voxelize_to_the_same_checked_output(run_cli: RunCli, tmp_p
     assert written == contents(osf_out)  # the same scans, another container and executor
     manifest = _manifest(pcap_out, SEQ)
     assert manifest["deskewed"] and manifest["pose_source"] == "kiss-icp"
+    assert any(note.startswith("deskewed: ") for note in manifest["notes"])
     assert manifest["inputs"]["kind"] == "ouster-pcap" and manifest["frames"][0]["scans"] == 3
     for out in (pcap_out, osf_out):
         code, _, err = run_cli("check", out)
