@@ -152,7 +152,12 @@ def test_deskew_follows_scan_0_and_refuses_a_later_scan_without_times() -> None:
     untimed = Scan(points, np.zeros(2000, np.float32), None, 0.1)
     config = VoxelizeConfig(odometry=OdometryConfig(deskew=True))
     poses, pose_source, motions = load_or_estimate_poses(_Scans([timed, timed]), config, 2)
-    assert pose_source == "kiss-icp" and motions is not None and motions.shape == (2, 4, 4)
+    assert (
+        np.isfinite(poses).all()
+        and pose_source == "kiss-icp"
+        and motions is not None
+        and motions.shape == (2, 4, 4)
+    )
     assert load_or_estimate_poses(_Scans([untimed, untimed]), config, 2)[2] is None  # nothing to deskew
     no_deskew = VoxelizeConfig(odometry=OdometryConfig(deskew=False))
     assert load_or_estimate_poses(_Scans([timed, timed]), no_deskew, 2)[2] is None
