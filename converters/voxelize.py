@@ -218,10 +218,10 @@ def deskewed_points(scan: Scan, motion: NDArray[np.float64], origin: str) -> NDA
     """(N, 3) points of ``scan`` moved into the LiDAR frame at its last point, as kiss-icp deskewed
     it with ``motion`` (its frame-to-frame motion, (4, 4)); non-finite rows stay as they are."""
     if scan.point_times is None:
-        raise InputError(f"{origin}: no per-point times to deskew with (a scan of a deskewed sequence)")
+        raise InputError(f"{origin}: no per-point times to deskew the scan with")
     finite = finite_rows(scan.points)
     moved = scan.points.copy()
-    # The times of the finite points, as the odometry normalised them for kiss-icp.
+    # deskew() normalises the times over the points it gets: the finite ones, as kiss-icp got them.
     moved[finite] = deskew(scan.points[finite], scan.point_times[finite], motion)
     return moved
 
@@ -231,8 +231,8 @@ def gate_scan(
 ) -> GatedScan:
     """Drop non-finite points and those the range gate and ego box reject; index the raw ids.
 
-    ``motion``: deskew the kept points (:func:`deskewed_points`); the gates apply to the raw
-    points, where the ego vehicle stays inside its box.
+    ``motion``: the kept points are taken deskewed (:func:`deskewed_points`); the gates apply to
+    the raw points, where the ego vehicle stays inside its box.
     """
     xyz = scan.points
     n_raw = len(scan)
