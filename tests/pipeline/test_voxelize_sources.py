@@ -17,7 +17,7 @@ from converters.sources import SOURCES, detect_source, open_source
 from converters.voxelize import VoxelizeConfig, gate_scan, load_or_estimate_poses
 from occ_ingest.aggregation import ScanFilter
 from occ_ingest.errors import InputError
-from occ_ingest.formats.scan import read_scan
+from occ_ingest.formats.scan import read_scan, write_labels
 from occ_ingest.odometry import OdometryConfig, deskew
 from occ_ingest.scan_source import Scan, ScanSource
 from tests.pipeline.test_voxelize_cli import contents
@@ -228,18 +228,27 @@ def test_extract_writes_the_source_points_and_voxelize_reads_them(
     else:
         path = request.getfixturevalue("cloud_bag")
     source = open_source(path)
-    code, _, err = run_cli("extract", path, "--out", tmp_path / "kitti", "--seq", "00")
+    labels = tmp_path / "labels"  # a labelled recording: anomaly (2) ahead, inlier (1) elsewhere
+    for index in range(len(source)):
+        points = source.scan(index).points
+        write_labels(labels / f"{index:06d}.label", np.where(points[:, 0] > 10, 2, 1).astype(np.uint32))
+    code, _, err = run_cli("extract", path, "--out", tmp_path / "kitti", "--seq", "00", "--labels", labels)
     assert code == 0, err
-    velodyne = sorted((tmp_path / "kitti" / "00" / "velodyne").glob("*.bin"))
+    seq = tmp_path / "kitti" / "00"
+    velodyne = sorted((seq / "velodyne").glob("*.bin"))
     assert [p.name for p in velodyne] == [f"{i:06d}.bin" for i in range(len(source))]
     for index, bin_file in enumerate(velodyne):
         scan, written = source.scan(index), read_scan(bin_file)
         np.testing.assert_array_equal(written[:, :3], scan.points)
         np.testing.assert_array_equal(written[:, 3], scan.intensity)
+        label_file = f"{index:06d}.label"
+        assert (seq / "labels" / label_file).read_bytes() == (labels / label_file).read_bytes()
     out = tmp_path / "vaa"
-    code, _, err = run_cli("voxelize", tmp_path / "kitti" / "00", "--out", out, *FAST)
+    code, _, err = run_cli("voxelize", seq, "--out", out, *FAST)
     assert code == 0, err
-    assert not _manifest(out, "00")["deskewed"]  # the folder layout has no per-point times
+    manifest = _manifest(out, "00")
+    assert not manifest["deskewed"]  # the folder layout has no per-point times
+    assert all(frame["anomaly"] > 0 for frame in manifest["frames"])
     code, _, err = run_cli("check", out)
     assert code == 0, err
 
