@@ -70,7 +70,7 @@ def test_plan_windows_and_kept_frames(root: Path) -> None:
     source = open_sequence(root, "04")
     jobs = plan(source, VoxelizeConfig(future=2, stride=2), kept={2})
     assert [(j.frame, j.window, j.kept) for j in jobs] == [(0, (0, 1, 2), False), (2, (2, 3), True)]
-    with pytest.raises(ConfigError, match="^frames 5: selects no output frame of 4 scans"):
+    with pytest.raises(ConfigError, match=r"^frames 5: selects no output frame of 4 scans"):
         plan(source, VoxelizeConfig(frames=(5, None)))
 
 
@@ -98,7 +98,7 @@ def test_voxelize_bad_options_fail_with_one_line(run_cli: RunCli, root: Path, tm
     for args, message in [
         (("--executor", "cluster"), "error: --executor must be one of auto, inline, threads, processes"),
         (("--jobs", "0"), "error: --jobs must be >= 1, got 0"),
-        (("--source", "lidar9000"), "error: unknown source 'lidar9000' (known: folder)"),
+        (("--source", "lidar9000"), "error: unknown source 'lidar9000' (known: folder, ouster, rosbag)"),
     ]:
         code, _, err = run_cli("voxelize", root, "--out", tmp_path / "o", *args)
         assert code == 1 and err.strip().splitlines() == [message + err.strip().removeprefix(message)], err
