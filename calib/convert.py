@@ -21,7 +21,7 @@ from calib.kitti import (
     KittiCalib,
     format_calib,
     kitti_calib_from_raw,
-    parse_calib_text,
+    read_calib,
     read_kitti_raw_cam_to_cam,
     read_kitti_raw_velo_to_cam,
 )
@@ -82,7 +82,7 @@ def load_calibration(path: Path, resolution: str | None = None) -> LoadedCalibra
     path = Path(path)
     fmt = detect_format(path)
     if fmt == "kitti":
-        return LoadedCalibration(fmt, kitti=parse_calib_text(path.read_text(), str(path)))
+        return LoadedCalibration(fmt, kitti=read_calib(path))
     if fmt == "kitti_raw":
         raw = read_kitti_raw_cam_to_cam(path)
         velo = path.with_name("calib_velo_to_cam.txt")

@@ -23,7 +23,8 @@ from numpy.typing import NDArray
 from calib.camera import CameraModel, model_from_name
 from calib.transforms import check_rotation, invert_T
 from occ_ingest import atomic
-from occ_ingest.errors import CalibrationError, FormatError, InputError
+from occ_ingest.errors import CalibrationError, FormatError
+from occ_ingest.textio import read_text
 
 F64 = NDArray[np.float64]
 _DIRECTIVE = re.compile(r"^%YAML[: ]1\.[0-9]\s*$", re.MULTILINE)
@@ -42,12 +43,7 @@ class EurocCamera:
 def load_yaml_file(path: Path) -> Any:
     """YAML content of ``path`` (OpenCV ``%YAML:1.0`` directive and ``!!opencv-matrix`` tags allowed)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
-    except (IsADirectoryError, UnicodeDecodeError) as err:
-        raise FormatError(f"{path}: not a YAML text file") from err
+    text = read_text(path, "YAML file")
     text = _DIRECTIVE.sub("", text, count=1).replace("!!opencv-matrix", "")
     try:
         return yaml.safe_load(text)

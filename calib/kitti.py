@@ -13,7 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest import atomic
-from occ_ingest.errors import CalibrationError, FormatError, InputError
+from occ_ingest.errors import CalibrationError, FormatError
+from occ_ingest.textio import read_text
 
 PROJECTION_KEYS = ("P0", "P1", "P2", "P3")
 
@@ -96,11 +97,7 @@ def parse_calib_text(text: str, source: str = "calib.txt") -> KittiCalib:
 def read_calib(path: Path) -> KittiCalib:
     """Read a KITTI odometry ``calib.txt``."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
-    return parse_calib_text(text, str(path))
+    return parse_calib_text(read_text(path, "KITTI calib.txt"), str(path))
 
 
 def format_calib(calib: KittiCalib) -> str:
@@ -196,10 +193,7 @@ def parse_kitti_raw_cam_to_cam(text: str, source: str = "calib_cam_to_cam.txt") 
 def read_kitti_raw_cam_to_cam(path: Path) -> KittiRawCalib:
     """Read a KITTI raw ``calib_cam_to_cam.txt``."""
     path = Path(path)
-    try:
-        return parse_kitti_raw_cam_to_cam(path.read_text(), str(path))
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
+    return parse_kitti_raw_cam_to_cam(read_text(path, "KITTI raw calib_cam_to_cam.txt"), str(path))
 
 
 def format_kitti_raw_cam_to_cam(raw: KittiRawCalib) -> str:
@@ -219,10 +213,7 @@ def read_kitti_raw_velo_to_cam(path: Path) -> NDArray[np.float64]:
     """``T_cam0_velo`` (4, 4), metres, of a KITTI raw ``calib_velo_to_cam.txt`` (``R`` 9, ``T`` 3);
     it maps velodyne points to the *unrectified* camera 0."""
     path = Path(path)
-    try:
-        lines = _split_lines(path.read_text(), str(path))
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
+    lines = _split_lines(read_text(path, "KITTI raw calib_velo_to_cam.txt"), str(path))
     if "R" not in lines or "T" not in lines:
         raise CalibrationError(f"{path}: needs 'R:' (9 values) and 'T:' (3 values) lines")
     R, t = _numbers("R", lines["R"], str(path)), _numbers("T", lines["T"], str(path))

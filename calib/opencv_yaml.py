@@ -22,7 +22,8 @@ from calib import _opencv
 from calib.camera import CameraModel, model_from_name
 from calib.rectify import StereoRectification
 from occ_ingest import atomic
-from occ_ingest.errors import CalibrationError, FormatError, InputError
+from occ_ingest.errors import CalibrationError, FormatError
+from occ_ingest.textio import read_text
 
 F64 = NDArray[np.float64]
 
@@ -79,10 +80,7 @@ def write_opencv_stereo(
 def read_opencv_stereo(path: Path) -> OpenCVStereo:
     """Read an OpenCV stereo YAML written by :func:`write_opencv_stereo` (or with the same keys)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
+    text = read_text(path, "OpenCV stereo YAML")
     entries = _opencv.filestorage_loads(text, str(path))
     if "K1" not in entries or "image_width" not in entries:
         raise FormatError(f"{path}: expected OpenCV stereo YAML keys image_width, image_height, K1, D1")

@@ -24,7 +24,8 @@ from numpy.typing import NDArray
 from calib.camera import CameraModel, model_from_name
 from calib.transforms import invert_T, make_T, matrix_to_quat, quat_to_matrix
 from occ_ingest import atomic
-from occ_ingest.errors import CalibrationError, FormatError, InputError
+from occ_ingest.errors import CalibrationError, FormatError
+from occ_ingest.textio import read_text
 
 F64 = NDArray[np.float64]
 
@@ -44,18 +45,6 @@ class Transform:
     parent: str
     child: str
     T_parent_child: F64
-
-
-def _read_text(path: Path) -> str:
-    path = Path(path)
-    try:
-        return path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
-    except IsADirectoryError as err:
-        raise InputError(f"{path}: is a folder, expected a YAML file") from err
-    except UnicodeDecodeError as err:
-        raise FormatError(f"{path}: not a text file") from err
 
 
 def _blocks(text: str) -> list[tuple[str | None, str]]:
@@ -163,7 +152,7 @@ def read_camera_infos(path: Path) -> dict[str, CameraModel]:
     """
     path = Path(path)
     messages: list[tuple[str | None, Mapping[str, Any]]] = []
-    for label, body in _blocks(_read_text(path)):
+    for label, body in _blocks(read_text(path, "YAML file")):
         doc = _load_yaml(body, str(path))
         if doc is None:
             continue
@@ -254,7 +243,7 @@ def transforms_from_msg(msg: Any, source: str = "TFMessage") -> list[Transform]:
 def read_tf_dump(path: Path) -> list[Transform]:
     """Transforms of a TF dump: multi-document YAML of TFMessage / TransformStamped (or lists of them)."""
     path = Path(path)
-    text = _read_text(path)
+    text = read_text(path, "YAML file")
     try:
         docs = list(yaml.safe_load_all(text))
     except yaml.YAMLError as err:

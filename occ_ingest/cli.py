@@ -1,7 +1,11 @@
 """The ``occ-ingest`` command line: a Typer app; each capability registers its own subcommand.
 
 Library code raises :class:`OccIngestError`; only this module prints it (``error: ...`` on one
-line on stderr) and chooses the exit code 1. ``--debug`` shows the traceback instead.
+line on stderr) and chooses the exit code 1. Failures the library does not foresee one by one are
+mapped here too, once for every command: an ``OSError`` (missing folder, read-only or full disk,
+symlink loop...) becomes ``error: <path>: <what the system said>``, text that is not UTF-8, an
+allocation that fails and Rerun's file writer giving up each get one line. ``--debug`` shows the
+traceback instead.
 """
 
 from __future__ import annotations
@@ -57,6 +61,32 @@ def _is_usage_error(err: Exception) -> bool:
     return callable(getattr(err, "show", None)) and isinstance(getattr(err, "exit_code", None), int)
 
 
+def _os_error_message(err: OSError) -> str:
+    """``<path>: <reason>`` of an OSError (``<path> -> <path2>`` for a rename, no path when unknown)."""
+    reason = err.strerror or " ".join(str(err).split()) or type(err).__name__
+    if err.filename is None:
+        return reason
+    where = str(err.filename) + (f" -> {err.filename2}" if err.filename2 is not None else "")
+    return f"{where}: {reason}"
+
+
+def _unexpected_error_message(err: BaseException) -> str | None:
+    """The one-line message of a failure outside the library's own errors, None for a bug."""
+    if isinstance(err, FileExistsError):  # mkdir(parents=True, exist_ok=True) met a file
+        return _os_error_message(err) + " (expected a folder)"
+    if isinstance(err, OSError):
+        return _os_error_message(err)
+    if isinstance(err, UnicodeDecodeError):
+        return f"a file is not UTF-8 text ({err.reason} at byte {err.start})"
+    if isinstance(err, MemoryError):
+        detail = " ".join(str(err).split())
+        return "not enough memory" + (f" ({detail})" if detail else "")
+    if isinstance(err, RuntimeError) and "File-writer" in str(err):
+        # rerun's file sink thread stopped (full or read-only disk) after the recorder was closed
+        return f"Rerun could not write the recording ({' '.join(str(err).split())}); is the disk full?"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns (and exits with) the process exit code."""
     try:
@@ -71,10 +101,15 @@ def main(argv: list[str] | None = None) -> int:
         print("error: interrupted", file=sys.stderr)
         code = 130
     except Exception as err:
-        if not _is_usage_error(err):
-            raise
-        err.show()  # type: ignore[attr-defined]
-        code = err.exit_code  # type: ignore[attr-defined]
+        if _is_usage_error(err):
+            err.show()  # type: ignore[attr-defined]
+            code = err.exit_code  # type: ignore[attr-defined]
+        else:
+            unexpected = _unexpected_error_message(err)
+            if unexpected is None or _state["debug"]:
+                raise
+            print(f"error: {unexpected}", file=sys.stderr)
+            code = 1
     else:
         code = result if isinstance(result, int) else 0
         if code == 130:  # Typer turns a KeyboardInterrupt inside a command into a silent exit 130

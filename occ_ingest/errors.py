@@ -27,5 +27,9 @@ class OutputExistsError(OccIngestError):
     """The output exists and was made with another config; rerun with --force."""
 
 
+class OutputBusyError(OccIngestError):
+    """Another run is writing the same output folder right now (see occ_ingest/locking.py)."""
+
+
 class DependencyError(OccIngestError):
     """A third-party library is missing or failed in an unexpected way."""

@@ -17,6 +17,7 @@ import yaml
 from numpy.typing import NDArray
 
 from occ_ingest.errors import ConfigError, FormatError, InputError
+from occ_ingest.textio import read_text
 
 IGNORE_LABEL = 255
 EMPTY_LABEL = 0
@@ -108,7 +109,7 @@ def load_label_map(name_or_path: str | Path) -> LabelMap:
     if not path.is_file():
         raise InputError(f"{path}: label map not found (built-in names: {', '.join(BUILTIN_MAPS)})")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(read_text(path, "label-map YAML"))
     except yaml.YAMLError as err:
         raise FormatError(f"{path}: not valid YAML ({err})") from err
     return _parse(data, str(path), path.stem)

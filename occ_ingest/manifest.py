@@ -6,6 +6,7 @@ import dataclasses
 import datetime as dt
 import hashlib
 import json
+import os
 import platform
 from collections.abc import Mapping
 from pathlib import Path
@@ -14,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from occ_ingest import __version__, atomic
+from occ_ingest.errors import InputError
+from occ_ingest.textio import read_text
 
 
 def file_sha256(path: Path) -> str:
@@ -68,15 +71,19 @@ def build_manifest(
 def write_manifest(
     path: Path, *, command: str, config: Any, inputs: Mapping[str, Any], **sections: Any
 ) -> None:
-    """Write ``manifest.json`` atomically: tool version, resolved config, inputs, extra sections."""
+    """Write ``manifest.json`` atomically and durably (fsynced): tool version, resolved config,
+    inputs, extra sections. One with ``complete=True`` vouches for the files of the run, so their
+    data is flushed to disk first (``os.sync``; see the fsync policy in :mod:`occ_ingest.atomic`)."""
     manifest = build_manifest(command=command, config=config, inputs=inputs, **sections)
-    atomic.write_text(Path(path), json.dumps(manifest, indent=2) + "\n")
+    if sections.get("complete") is True:
+        os.sync()
+    atomic.write_text(Path(path), json.dumps(manifest, indent=2) + "\n", durable=True)
 
 
 def read_manifest(path: Path) -> dict[str, Any] | None:
     """The manifest at ``path``, or None when there is none or it is unreadable."""
     try:
-        data = json.loads(Path(path).read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
+        data = json.loads(read_text(Path(path), "manifest.json"))
+    except (InputError, json.JSONDecodeError):
         return None
     return data if isinstance(data, dict) else None

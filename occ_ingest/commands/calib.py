@@ -26,7 +26,7 @@ def _write_checked(path: Path, text: str, force: bool) -> bool:
 
     path = Path(path)
     if path.is_file():
-        if path.read_text() == text:
+        if path.read_bytes() == text.encode("utf-8"):
             return False
         if not force:
             raise OutputExistsError(f"{path} exists with different content; rerun with --force to replace it")

@@ -8,16 +8,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest import atomic
-from occ_ingest.errors import FormatError, InputError
+from occ_ingest.errors import FormatError
+from occ_ingest.textio import read_text
 
 
 def read_poses(path: Path) -> NDArray[np.float64]:
     """Read poses as float64 (N, 4, 4); the frame convention is the file's (see README)."""
     path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
+    lines = read_text(path, "KITTI poses.txt").splitlines()
     rows = []
     for number, line in enumerate(lines, start=1):
         if not line.strip():

@@ -8,16 +8,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest import atomic
-from occ_ingest.errors import FormatError, InputError
+from occ_ingest.errors import FormatError
+from occ_ingest.textio import read_text
 
 
 def read_times(path: Path) -> NDArray[np.float64]:
     """Read timestamps in seconds as float64 (N,)."""
     path = Path(path)
-    try:
-        lines = [line for line in path.read_text().splitlines() if line.strip()]
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
+    lines = [line for line in read_text(path, "times.txt").splitlines() if line.strip()]
     try:
         times = np.asarray([float(line) for line in lines], dtype=np.float64)
     except ValueError as err:
