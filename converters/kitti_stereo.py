@@ -19,7 +19,6 @@ interrupted or failed run never leaves a half-written sequence.
 from __future__ import annotations
 
 import contextlib
-import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +35,7 @@ from occ_ingest.formats.poses import write_poses
 from occ_ingest.formats.scan import write_scan
 from occ_ingest.formats.times import write_times
 from occ_ingest.imagecodec import encode_png
+from occ_ingest.locking import output_lock
 from occ_ingest.manifest import config_digest, read_manifest, write_manifest
 
 DEPTH_MAX_M = 65.535  # uint16 millimetres
@@ -82,34 +82,36 @@ def list_frames(seq_dir: Path) -> list[str]:
     return sorted(p.stem for p in (Path(seq_dir) / "image_2").glob("*.png"))
 
 
-def existing_output_matches(root: Path, seq: str, config: Any, inputs: dict[str, Any]) -> bool | None:
-    """None when ``DIR/sequences/<seq>`` does not exist; else whether its manifest has the same
-    config digest and inputs (a rerun can then be skipped)."""
+def existing_output_state(root: Path, seq: str, config: Any, inputs: dict[str, Any]) -> str | None:
+    """None when ``DIR/sequences/<seq>`` does not exist; else ``"identical"`` (its manifest has the
+    same config digest and inputs and is complete: a rerun can be skipped), ``"incomplete"`` (the
+    same, but the run was cut short: a rerun replaces it) or ``"different"``."""
     seq_dir = sequence_dir(root, seq)
-    if not seq_dir.exists():
+    if not seq_dir.exists() and not seq_dir.is_symlink():
         return None
     manifest = read_manifest(seq_dir / "manifest.json")
     if manifest is None:
-        return False
+        return "different"
     from occ_ingest.manifest import to_jsonable
 
-    return bool(
-        manifest.get("config_digest") == config_digest(config)
-        and manifest.get("inputs") == to_jsonable(inputs)
-        and manifest.get("complete") is True
-    )
+    if manifest.get("config_digest") != config_digest(config) or manifest.get("inputs") != to_jsonable(
+        inputs
+    ):
+        return "different"
+    return "identical" if manifest.get("complete") is True else "incomplete"
 
 
 def check_output(root: Path, seq: str, config: Any, inputs: dict[str, Any], force: bool) -> bool:
     """True when an identical output exists (skip the run); raise when a different one exists.
+    An output of the same run that was cut short (``complete: false``) is redone.
 
     Raises:
         OutputExistsError: ``DIR/sequences/<seq>`` exists with another config and not ``force``.
     """
-    match = existing_output_matches(root, seq, config, inputs)
-    if match is None or force:
+    state = existing_output_state(root, seq, config, inputs)
+    if state in (None, "incomplete") or force:
         return False
-    if match:
+    if state == "identical":
         return True
     raise OutputExistsError(
         f"{sequence_dir(root, seq)} exists and was made from other inputs or options; rerun with --force "
@@ -139,7 +141,10 @@ class KittiStereoWriter:
     """Write one KITTI stereo sequence; frames may be written from several threads at once.
 
     Use as a context manager; call :meth:`commit` to publish, anything else (an exception,
-    Ctrl-C before commit) removes the staged files.
+    Ctrl-C before commit) removes the staged files. The writer holds the output lock of the
+    sequence (:func:`occ_ingest.locking.output_lock`) from its creation to the commit or abort, so
+    a second run into the same sequence fails at once with OutputBusyError instead of sharing the
+    staging folders; staged folders of a killed run are replaced.
     """
 
     def __init__(self, root: Path, seq: str, *, lidar_name: str | None = None) -> None:
@@ -156,12 +161,18 @@ class KittiStereoWriter:
         self._made_dirs = [d for d in (self.root, self.final_seq.parent) if not d.exists()]
         if self.final_lidar is not None and not self.final_lidar.parent.exists():
             self._made_dirs.append(self.final_lidar.parent)
-        for stage in (self.stage_seq, self.stage_lidar):
-            if stage is not None:
-                shutil.rmtree(stage, ignore_errors=True)
-                stage.mkdir(parents=True)
-        for sub in ("image_2", "image_3"):
-            (self.stage_seq / sub).mkdir()
+        self._lock = contextlib.ExitStack()
+        self._lock.enter_context(output_lock(self.final_seq))
+        try:
+            for stage in (self.stage_seq, self.stage_lidar):
+                if stage is not None:
+                    shutil.rmtree(stage, ignore_errors=True)
+                    stage.mkdir(parents=True)
+            for sub in ("image_2", "image_3"):
+                (self.stage_seq / sub).mkdir()
+        except BaseException:
+            self.abort()
+            raise
 
     def __enter__(self) -> KittiStereoWriter:
         return self
@@ -210,10 +221,11 @@ class KittiStereoWriter:
         command: str,
         config: Any,
         inputs: dict[str, Any],
+        complete: bool = True,
         **sections: Any,
     ) -> Path:
         """Write calib/times/poses/manifest and move the staged folders into place; returns the
-        sequence folder."""
+        sequence folder. ``complete=False`` marks a run cut short (a rerun redoes it)."""
         count = len(list_frames(self.stage_seq))
         times = np.asarray(times_s, dtype=np.float64).reshape(-1)
         if times.size != count:
@@ -227,17 +239,15 @@ class KittiStereoWriter:
             command=command,
             config=config,
             inputs=inputs,
-            complete=True,
+            complete=complete,
             frames=count,
             **sections,
         )
         for stage, final in ((self.stage_lidar, self.final_lidar), (self.stage_seq, self.final_seq)):
-            if stage is None or final is None:
-                continue
-            if final.exists():
-                shutil.rmtree(final)
-            os.replace(stage, final)
+            if stage is not None and final is not None:
+                atomic.replace_dir(stage, final)
         self._committed = True
+        self._lock.close()
         return self.final_seq
 
     def abort(self) -> None:
@@ -245,6 +255,7 @@ class KittiStereoWriter:
         for stage in (self.stage_seq, self.stage_lidar):
             if stage is not None:
                 shutil.rmtree(stage, ignore_errors=True)
+        self._lock.close()
         for made in sorted(self._made_dirs, key=lambda d: len(d.parts), reverse=True):
             with contextlib.suppress(OSError):
                 made.rmdir()  # folders this run created, when empty

@@ -43,6 +43,43 @@ class StereoTopics:
     odometry: str | None = None
 
 
+def _bag_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags and its storage back ends raise on a damaged bag: reader errors of each bag
+    format, SQLite (``sqlite3`` or ``apsw``, by rosbags version) for ``.db3``, and the low-level
+    errors of a record whose bytes were overwritten."""
+    import sqlite3
+    import struct
+
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+
+    errors: list[type[BaseException]] = [
+        AnyReaderError,
+        Ros1ReaderError,
+        Ros2ReaderError,
+        sqlite3.Error,
+        struct.error,
+        OSError,
+        ValueError,  # UnicodeDecodeError of a damaged string too
+        KeyError,
+        IndexError,
+        AssertionError,
+        EOFError,
+    ]
+    try:
+        import apsw
+
+        errors.append(apsw.Error)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+def _detail(err: BaseException) -> str:
+    return " ".join(str(err).split())[:200] or type(err).__name__
+
+
 def _expand_paths(paths: Sequence[Path]) -> list[Path]:
     if not paths:
         raise InputError("no bag given")
@@ -81,7 +118,7 @@ class BagSource:
         self.label = ", ".join(str(p) for p in self.paths)
 
     def __enter__(self) -> BagSource:
-        from rosbags.highlevel import AnyReader, AnyReaderError
+        from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 
         # ROS 1 bags always carry their message definitions: building the noetic store (~0.1 s)
@@ -91,10 +128,9 @@ class BagSource:
         try:
             reader = AnyReader(self.paths, default_typestore=store)
             reader.open()
-        except (AnyReaderError, OSError, ValueError, KeyError, IndexError) as err:
-            detail = " ".join(str(err).split()) or type(err).__name__
+        except _bag_errors() as err:
             raise FormatError(
-                f"{self.label}: cannot read the bag ({detail}); truncated or unindexed bags must be "
+                f"{self.label}: cannot read the bag ({_detail(err)}); truncated or unindexed bags must be "
                 "repaired first (ROS 1: rosbag reindex; ROS 2: ros2 bag reindex)"
             ) from err
         self._reader = reader
@@ -141,16 +177,15 @@ class BagSource:
         Raises:
             FormatError: the bag is corrupt or truncated part-way.
         """
-        from rosbags.highlevel import AnyReaderError
-
         wanted = set(topics)
         connections = [c for c in self.reader.connections if c.topic in wanted]
         try:
             for connection, timestamp, raw in self.reader.messages(connections=connections):
                 yield connection.topic, int(timestamp), self.reader.deserialize(raw, connection.msgtype)
-        except (AnyReaderError, OSError, ValueError, KeyError, IndexError, AssertionError) as err:
-            detail = " ".join(str(err).split()) or type(err).__name__
-            raise FormatError(f"{self.label}: bag is corrupt or truncated while reading ({detail})") from err
+        except _bag_errors() as err:
+            raise FormatError(
+                f"{self.label}: bag is corrupt or truncated while reading ({_detail(err)})"
+            ) from err
 
     def first_message(self, topic: str) -> Any | None:
         """The first message of ``topic`` (None when it has none)."""

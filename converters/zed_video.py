@@ -3,7 +3,9 @@ sequence folder, rectified with the camera's factory calibration ``SN<serial>.co
 
 Each frame is ``[left | right]`` side by side (a ZED over UVC streams 2 x width by height). A live
 run stops cleanly at ``--frames`` / ``--duration`` or on Ctrl-C (:func:`stop_on_interrupt`): the
-frame being written is finished, the sequence is committed, nothing is left half-written.
+frame being written is finished, the sequence is committed, nothing is left half-written. A video
+file stopped by Ctrl-C is committed the same way but marked ``complete: false`` in its manifest (it
+lacks the rest of the video): a rerun converts it again instead of keeping it.
 """
 
 from __future__ import annotations
@@ -89,6 +91,7 @@ class Zed2KittiResult:
     stopped_by: str
     elapsed_s: float
     skipped: bool = False
+    complete: bool = True  # False: Ctrl-C cut a video file short (manifest complete: false)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -296,7 +299,10 @@ def convert_zed(
                 pipeline.close()
             elapsed = time.monotonic() - started
             times = (np.asarray(stamps, dtype=np.int64) - stamps[0]) / 1e9
+            # A live capture ends wherever it is stopped; a video file stopped by Ctrl-C lacks its rest.
+            complete = capture.live or stopped_by != "Ctrl-C"
             seq_dir = writer.commit(
+                complete=complete,
                 calib=calib,
                 times_s=times,
                 poses=None,
@@ -313,4 +319,4 @@ def convert_zed(
                 interrupted=stopped_by == "Ctrl-C",
                 live=capture.live,
             )
-    return Zed2KittiResult(seq_dir, len(stamps), geometry, section, stopped_by, elapsed)
+    return Zed2KittiResult(seq_dir, len(stamps), geometry, section, stopped_by, elapsed, complete=complete)

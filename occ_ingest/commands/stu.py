@@ -126,7 +126,8 @@ def stu(
     Aggregates each output scan with its future scans (kiss-icp or file poses), votes the majority raw
     label per voxel (0 unlabeled, 1 inlier, 2 anomaly), traces .occluded/.invalid from the sensor
     origins, and writes voxels/, labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt, images and
-    manifest.json. Reruns resume; frames already written with the same config are kept.
+    manifest.json. Reruns resume; frames already written with the same config are kept. One run
+    at a time writes OUT/<seq> (a second one is refused while the first holds its lock).
     """
     from rich.console import Console
     from rich.progress import (
@@ -141,6 +142,7 @@ def stu(
 
     from converters.stu import StuConfig, convert_sequence, open_sequence
     from occ_ingest.aggregation import ScanFilter
+    from occ_ingest.locking import output_lock
     from occ_ingest.odometry import OdometryConfig
 
     console = Console(stderr=True)
@@ -177,7 +179,7 @@ def stu(
                 )
     sequence = open_sequence(root, seq, camera_config)
     started = time.perf_counter()
-    with Progress(
+    with output_lock(Path(out) / sequence.name), Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),

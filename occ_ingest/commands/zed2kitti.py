@@ -45,7 +45,8 @@ def zed2kitti(
     (with --depth sgbm also depth/ and DIR/sequences_<name>_lidar/<seq>/).
 
     Live mode shows the frame rate and stops at --frames / --duration or on Ctrl-C after finishing
-    the frame being written; a second Ctrl-C aborts and removes the partial output.
+    the frame being written; a second Ctrl-C aborts and removes the partial output. A video file
+    stopped by Ctrl-C is kept but marked incomplete (exit 130); the next run converts it again.
     With --rerun FILE.rrd every written frame is also logged to Rerun (complete after Ctrl-C too).
     """
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
@@ -102,6 +103,14 @@ def zed2kitti(
     )
     if rerun is not None:
         console.print(f"wrote {rerun}; open it with: rerun {rerun}", markup=False, highlight=False)
+    if not result.complete:
+        console.print(
+            f"note: {source} was cut short after {result.frames} frames; {result.sequence_dir} is marked "
+            "incomplete (manifest complete: false) and a rerun converts the whole video",
+            markup=False,
+            highlight=False,
+        )
+        return 130
     return 0
 
 

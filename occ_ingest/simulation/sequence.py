@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 import zlib
 from collections import deque
 from collections.abc import Callable
@@ -38,6 +37,7 @@ from occ_ingest.errors import ConfigError, InputError, OutputExistsError
 from occ_ingest.formats.poses import write_poses
 from occ_ingest.formats.scan import write_labels, write_scan
 from occ_ingest.formats.times import write_times
+from occ_ingest.locking import output_lock
 from occ_ingest.manifest import config_digest, read_manifest, write_manifest
 from occ_ingest.simulation import groundtruth
 from occ_ingest.simulation.camera import CameraRenderer, write_png
@@ -126,34 +126,35 @@ def simulate_sequence(
 
     ``config`` overrides ``scans`` and ``seed`` when given. An existing ``<seq>`` made with the same
     config is kept as it is; a different one raises OutputExistsError unless ``force``. The
-    sequence is built in a temporary folder beside it and renamed into place when complete.
-    ``progress(done, total)`` is called after each scan.
+    sequence is built in a staging folder ``.<seq>.tmp-*`` beside it and renamed into place when
+    complete, under the output lock of ``<seq>`` (a second run into it raises OutputBusyError);
+    staging folders of killed runs are removed first. ``progress(done, total)`` is called after
+    each scan.
     """
     seq = _validate_seq(str(seq))
     cfg = config or SimulationConfig(scans=scans, seed=seed)
     out_root = Path(out_root)
     target = out_root / seq
     digest = config_digest({"config": cfg, "version": SIMULATOR_VERSION})
-    if target.exists():
-        manifest = read_manifest(target / "manifest.json")
-        if manifest is not None and manifest.get("simulation_digest") == digest:
-            _ensure_root_camera_config(out_root, target)
-            return target
-        if not force:
-            raise OutputExistsError(
-                f"{target}: exists and was not made by this simulation config; use --force to replace it"
-            )
-    out_root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{seq}.tmp-", dir=out_root))
-    try:
-        _simulate_into(tmp, cfg, digest, progress)
+    with output_lock(target):
+        atomic.remove_stale_staging(out_root, seq)
         if target.exists():
-            shutil.rmtree(target)
-        os.replace(tmp, target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _ensure_root_camera_config(out_root, target)
+            manifest = read_manifest(target / "manifest.json")
+            if manifest is not None and manifest.get("simulation_digest") == digest:
+                _ensure_root_camera_config(out_root, target)
+                return target
+            if not force:
+                raise OutputExistsError(
+                    f"{target}: exists and was not made by this simulation config; use --force to replace it"
+                )
+        tmp = atomic.staging_dir(out_root, seq)
+        try:
+            _simulate_into(tmp, cfg, digest, progress)
+            atomic.replace_dir(tmp, target)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        _ensure_root_camera_config(out_root, target)
     return target
 
 
