@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import io
 import re
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from numpy.typing import NDArray
 
 from occ_ingest import atomic
 from occ_ingest.errors import FormatError, InputError
+from occ_ingest.formats.npy import read_npy, read_npz
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 
 PREDICTION_SUFFIXES = (".npz", ".npy")
@@ -75,21 +75,17 @@ def read_prediction(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> Pr
     if not path.is_file():
         raise InputError(f"{path}: prediction file not found")
     arrays: dict[str, np.ndarray] = {}
-    try:
-        if path.suffix == ".npy":
-            arrays["anomaly_score"] = np.load(path, allow_pickle=False)
-        elif path.suffix == ".npz":
-            with np.load(path, allow_pickle=False) as data:
-                unknown = sorted(set(data.files) - set(NPZ_KEYS))
-                if unknown:
-                    raise FormatError(
-                        f"{path}: unknown array(s) {', '.join(unknown)}; expected {', '.join(NPZ_KEYS)}"
-                    )
-                arrays = {key: data[key] for key in data.files}
-        else:
-            raise FormatError(f"{path}: prediction must be .npz or .npy")
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise FormatError(f"{path}: not a readable {path.suffix} file ({err})") from err
+    if path.suffix == ".npy":
+        arrays["anomaly_score"] = read_npy(path)
+    elif path.suffix == ".npz":
+        arrays = read_npz(path)
+        unknown = sorted(set(arrays) - set(NPZ_KEYS))
+        if unknown:
+            raise FormatError(
+                f"{path}: unknown array(s) {', '.join(unknown)}; expected {', '.join(NPZ_KEYS)}"
+            )
+    else:
+        raise FormatError(f"{path}: prediction must be .npz or .npy")
     if "anomaly_score" not in arrays and "logits" not in arrays:
         raise FormatError(f"{path}: needs 'anomaly_score' (X, Y, Z) or 'logits' (K, X, Y, Z)")
     score = arrays.get("anomaly_score")

@@ -10,11 +10,10 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from calib.kitti import PROJECTION_KEYS, read_calib
 from occ_ingest.errors import InputError, OccIngestError
 from occ_ingest.formats import voxels
+from occ_ingest.formats.npy import npy_header
 from occ_ingest.formats.poses import read_poses
 from occ_ingest.formats.scan import LABEL_RECORD_BYTES, SCAN_RECORD_BYTES
 from occ_ingest.formats.times import read_times
@@ -209,12 +208,9 @@ def check_npy_labels(folder: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) ->
         factor = NPY_SCALES[match.group(2)]
         expected = tuple(d // factor for d in grid.dims)
         try:
-            shape = np.load(path, mmap_mode="r").shape
-        except (ValueError, OSError) as err:
-            report.problems.append(f"{path}: not a readable .npy file ({err})")
-            continue
-        if shape != expected:
-            report.problems.append(f"{path}: shape {shape}, expected {expected}")
+            npy_header(path, shape=expected)
+        except OccIngestError as err:
+            report.problems.append(str(err))
         report.counts[match.group(2)] = report.counts.get(match.group(2), 0) + 1
     return report
 

@@ -26,6 +26,7 @@ from calib.kitti import KittiCalib, read_calib
 from calib.stu import StuCamera, load_stu_camera
 from occ_ingest import imagecodec
 from occ_ingest.errors import ConfigError, InputError
+from occ_ingest.formats.npy import read_npy
 from occ_ingest.formats.poses import read_poses
 from occ_ingest.formats.scan import read_labels, read_scan
 from occ_ingest.formats.times import read_times
@@ -334,9 +335,7 @@ def _read_voxels(source: ViewSource, index: int) -> dict[str, object]:
     if label_path.is_file():
         out["voxel_labels"] = read_voxel_labels(label_path, grid)
     elif npy is not None and npy.is_file():
-        classes = np.load(npy, allow_pickle=False)
-        if classes.shape != grid.dims:
-            raise InputError(f"{npy}: shape {classes.shape}, expected {grid.dims}")
+        classes = read_npy(npy, shape=grid.dims)
         out["voxel_labels"] = classes.astype(np.uint16)
         out["labels_are_classes"] = True
         # The 1_1 target merges ignored and invalid as 255; show them as the invalid entity.

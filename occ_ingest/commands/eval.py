@@ -179,12 +179,9 @@ def pair_frames(config: EvalConfig) -> list[FramePair]:
 
 def read_gt_labels(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint8]:
     """Read a ``*_1_1.npy`` completion grid as uint8 (X, Y, Z) class ids (0 empty, 255 ignored)."""
-    try:
-        array = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as err:
-        raise FormatError(f"{path}: not a readable .npy file ({err})") from err
-    if array.shape != grid.dims:
-        raise FormatError(f"{path}: shape {array.shape}, expected {grid.dims}")
+    from occ_ingest.formats.npy import read_npy
+
+    array = read_npy(path, shape=grid.dims)
     if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
         raise FormatError(f"{path}: dtype {array.dtype}, expected float32 class ids")
     labels = array.astype(np.uint8)

@@ -17,7 +17,6 @@ order of the SemanticKITTI grid (about 20-40 kB per scan instead of 4 MB as a ``
 from __future__ import annotations
 
 import io
-import zipfile
 from pathlib import Path
 
 import numba
@@ -25,7 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest import atomic
-from occ_ingest.errors import FormatError, InputError
+from occ_ingest.errors import FormatError
+from occ_ingest.formats.npy import read_npz
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.simulation.mesh import SceneMesh
 from occ_ingest.simulation.raycast import Raycaster
@@ -304,15 +304,10 @@ def write_occupancy(
 def read_occupancy(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint16]:
     """Read an occupancy ``.npz`` written by :func:`write_occupancy` as uint16 (X, Y, Z)."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            if OCCUPANCY_KEY not in archive.files:
-                raise FormatError(f"{path}: no {OCCUPANCY_KEY!r} array (has {sorted(archive.files)})")
-            array = archive[OCCUPANCY_KEY]
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
-    except (zipfile.BadZipFile, OSError, ValueError) as err:
-        raise FormatError(f"{path}: not a ground-truth occupancy .npz ({err})") from err
+    archive = read_npz(path, what="ground-truth occupancy .npz")
+    if OCCUPANCY_KEY not in archive:
+        raise FormatError(f"{path}: no {OCCUPANCY_KEY!r} array (has {sorted(archive)})")
+    array = archive[OCCUPANCY_KEY]
     if array.shape != grid.dims or array.dtype != np.uint8:
         raise FormatError(f"{path}: occupancy is {array.dtype} {array.shape}, expected uint8 {grid.dims}")
     return array.astype(np.uint16)
