@@ -317,7 +317,8 @@ class _ScanCache:
         # The distinct raw ids and each point's index among them (np.unique without its sort).
         values = np.flatnonzero(np.bincount(kept_labels))
         index_of = np.zeros(
-            values[-1] + 1 if values.size else 0, dtype=np.int8 if values.size < 128 else np.int16
+            values[-1] + 1 if values.size else 0,
+            dtype=np.int8 if values.size < 128 else np.int16 if values.size < 32768 else np.int32,
         )
         index_of[values] = np.arange(values.size)
         return _Scan(

@@ -51,6 +51,45 @@ class ScanFilter:
         return keep
 
 
+DENSE_MAX_LABELS = 64
+"""Most distinct raw ids a vote counts in a dense (X, Y, Z, L) uint16 table (256 MiB for the
+SemanticKITTI grid; STU has 3 ids, SemanticKITTI 34). Beyond it the vote counts sparsely, per
+occupied (voxel, id) pair, so hostile labels (thousands of random ids) cost memory per point, not
+per id; both give the same result."""
+
+
+@nb.njit(cache=True, nogil=True)
+def _voxel_of_points(
+    xyz_rows: NDArray[np.float32],
+    transform: NDArray[np.float64],
+    min_corner: NDArray[np.float64],
+    voxel_size: float,
+    nx: int,
+    ny: int,
+    nz: int,
+) -> NDArray[np.int64]:
+    """(N,) flat C-order voxel of each point (a column of ``xyz_rows``, (3, N)) moved by
+    ``transform`` (4, 4) into an (nx, ny, nz) grid with ``min_corner``; -1 outside."""
+    inv = 1.0 / voxel_size
+    r00, r01, r02, r03 = transform[0, 0], transform[0, 1], transform[0, 2], transform[0, 3]
+    r10, r11, r12, r13 = transform[1, 0], transform[1, 1], transform[1, 2], transform[1, 3]
+    r20, r21, r22, r23 = transform[2, 0], transform[2, 1], transform[2, 2], transform[2, 3]
+    m0, m1, m2 = min_corner[0], min_corner[1], min_corner[2]
+    fnx, fny, fnz = np.float64(nx), np.float64(ny), np.float64(nz)
+    px, py, pz = xyz_rows[0], xyz_rows[1], xyz_rows[2]
+    # First every point's voxel (-1 outside), without branches over contiguous rows, so the loop
+    # runs on SIMD lanes (3x faster than point by point); the float64 operations are the same.
+    voxel = np.empty(px.shape[0], dtype=np.int64)
+    for i in range(px.shape[0]):
+        x, y, z = np.float64(px[i]), np.float64(py[i]), np.float64(pz[i])
+        fx = np.floor((r00 * x + r01 * y + r02 * z + r03 - m0) * inv)
+        fy = np.floor((r10 * x + r11 * y + r12 * z + r13 - m1) * inv)
+        fz = np.floor((r20 * x + r21 * y + r22 * z + r23 - m2) * inv)
+        inside = (fx >= 0) & (fy >= 0) & (fz >= 0) & (fx < fnx) & (fy < fny) & (fz < fnz)
+        voxel[i] = np.int64((fx * ny + fy) * nz + fz) if inside else -1  # exact: integers < 2^53
+    return voxel
+
+
 @nb.njit(cache=True, nogil=True)
 def _accumulate(
     counts: NDArray[np.uint16],
@@ -69,26 +108,10 @@ def _accumulate(
     matter for a tie of two saturated labels).
     """
     nx, ny, nz, n_labels = counts.shape
-    inv = 1.0 / voxel_size
-    r00, r01, r02, r03 = transform[0, 0], transform[0, 1], transform[0, 2], transform[0, 3]
-    r10, r11, r12, r13 = transform[1, 0], transform[1, 1], transform[1, 2], transform[1, 3]
-    r20, r21, r22, r23 = transform[2, 0], transform[2, 1], transform[2, 2], transform[2, 3]
-    m0, m1, m2 = min_corner[0], min_corner[1], min_corner[2]
-    fnx, fny, fnz = np.float64(nx), np.float64(ny), np.float64(nz)
-    px, py, pz = xyz_rows[0], xyz_rows[1], xyz_rows[2]
-    # First every point's voxel (-1 outside), without branches over contiguous rows, so the loop
-    # runs on SIMD lanes (3x faster than point by point); the float64 operations are the same.
-    voxel = np.empty(px.shape[0], dtype=np.int64)
-    for i in range(px.shape[0]):
-        x, y, z = np.float64(px[i]), np.float64(py[i]), np.float64(pz[i])
-        fx = np.floor((r00 * x + r01 * y + r02 * z + r03 - m0) * inv)
-        fy = np.floor((r10 * x + r11 * y + r12 * z + r13 - m1) * inv)
-        fz = np.floor((r20 * x + r21 * y + r22 * z + r23 - m2) * inv)
-        inside = (fx >= 0) & (fy >= 0) & (fz >= 0) & (fx < fnx) & (fy < fny) & (fz < fnz)
-        voxel[i] = np.int64((fx * ny + fy) * nz + fz) if inside else -1  # exact: integers < 2^53
+    voxel = _voxel_of_points(xyz_rows, transform, min_corner, voxel_size, nx, ny, nz)
     flat = counts.reshape(-1)
     occupied_flat = occupied.reshape(-1)
-    for i in range(px.shape[0]):
+    for i in range(voxel.shape[0]):
         if voxel[i] >= 0:
             occupied_flat[voxel[i]] = True
             # An unsigned flat index: no negative-index wraparound on the access.
@@ -115,11 +138,28 @@ def _majority(
     return labels.reshape(occupied.shape)
 
 
+def _sparse_majority(
+    keys: NDArray[np.int64], counts: NDArray[np.int64], values: NDArray[np.int64], dims: tuple[int, ...]
+) -> NDArray[np.uint16]:
+    """The result of :func:`_majority` from sorted distinct ``keys`` = voxel * L + id index and
+    their ``counts`` (saturated at 65535 like the dense table)."""
+    n_labels = values.size
+    voxel, label = np.divmod(keys, n_labels)
+    order = np.lexsort((label, -np.minimum(counts, 65535), voxel))  # per voxel: largest, smallest id
+    voxel, label = voxel[order], label[order]
+    first = np.ones(voxel.size, dtype=bool)
+    first[1:] = voxel[1:] != voxel[:-1]
+    labels = np.zeros(int(np.prod(dims)), dtype=np.uint16)
+    labels[voxel[first]] = values[label[first]]
+    return labels.reshape(dims)
+
+
 class VoxelVote:
     """Per-voxel label histograms of one output frame.
 
-    Labels are raw semantic ids; ``label_values`` lists the distinct ids that may occur (sorted), so
-    the histogram is a dense (X, Y, Z, L) uint16 count array.
+    Labels are raw semantic ids; ``label_values`` lists the distinct ids that may occur (sorted).
+    Up to :data:`DENSE_MAX_LABELS` of them the histogram is a dense (X, Y, Z, L) uint16 count
+    array; with more, sorted (voxel, id) keys and their counts (same result, memory per point).
     """
 
     def __init__(self, grid: VoxelGridSpec, label_values: NDArray[np.integer]) -> None:
@@ -128,7 +168,11 @@ class VoxelVote:
             values = np.zeros(1, dtype=np.int64)
         self.grid = grid
         self.label_values = values
-        self.counts = np.zeros((*grid.dims, values.size), dtype=np.uint16)
+        dense = values.size <= DENSE_MAX_LABELS
+        self.counts = np.zeros((*grid.dims, values.size) if dense else (0, 0, 0, 0), dtype=np.uint16)
+        self._keys = np.zeros(0, dtype=np.int64)  # sparse: sorted distinct voxel * L + id index
+        self._key_counts = np.zeros(0, dtype=np.int64)
+        self._dense = dense
         self.occupied = np.zeros(grid.dims, dtype=np.bool_)  # voxels holding any point
         self._min = np.asarray(grid.min_corner, dtype=np.float64)
 
@@ -156,16 +200,20 @@ class VoxelVote:
             raise ConfigError(f"points must be (3, N) rows with N = {index.size} labels, got {rows.shape}")
         if index.size and (index.min() < 0 or index.max() >= values.size):
             raise ConfigError("label index out of range of the scan's label values")
-        _accumulate(
-            self.counts,
-            self.occupied,
-            rows,
-            index,
-            self.label_index(values),
-            np.ascontiguousarray(T_grid_scan, dtype=np.float64),
-            self._min,
-            float(self.grid.voxel_size),
-        )
+        transform = np.ascontiguousarray(T_grid_scan, dtype=np.float64)
+        to_vote = self.label_index(values)
+        if self._dense:
+            _accumulate(
+                self.counts, self.occupied, rows, index, to_vote, transform, self._min, self.grid.voxel_size
+            )
+            return
+        voxel = _voxel_of_points(rows, transform, self._min, self.grid.voxel_size, *self.grid.dims)
+        inside = voxel >= 0
+        self.occupied.reshape(-1)[voxel[inside]] = True
+        keys = voxel[inside] * self.label_values.size + to_vote[index[inside]]
+        self._keys, inverse = np.unique(np.concatenate([self._keys, keys]), return_inverse=True)
+        weights = np.concatenate([self._key_counts, np.ones(keys.size, dtype=np.int64)])
+        self._key_counts = np.bincount(inverse, weights=weights, minlength=self._keys.size).astype(np.int64)
 
     def label_index(self, labels: NDArray[np.integer]) -> NDArray[np.int64]:
         """Index of each raw id in ``label_values``; raise ConfigError for an id not among them."""
@@ -178,4 +226,7 @@ class VoxelVote:
     def result(self) -> tuple[NDArray[np.bool_], NDArray[np.uint16]]:
         """(X, Y, Z) occupancy (voxels holding any point) and majority raw id per voxel (ties to the
         smaller id, empty voxels 0)."""
+        if not self._dense:
+            labels = _sparse_majority(self._keys, self._key_counts, self.label_values, self.grid.dims)
+            return self.occupied.copy(), labels
         return self.occupied.copy(), _majority(self.counts, self.label_values, self.occupied)
