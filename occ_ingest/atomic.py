@@ -35,10 +35,15 @@ _FILE_MODE = 0o666 & ~_current_umask()
 _DIR_MODE = 0o777 & ~_current_umask()
 
 
-def _name_target(err: OSError, path: Path) -> None:
-    """Name ``path`` in an OSError that names no file (a write on a full disk names none)."""
-    if err.filename is None:
+def _named(err: OSError, path: Path) -> OSError:
+    """``err`` naming ``path`` when it names no file (a write on a full disk names none); an error
+    without errno (numpy's "N requested and M written") becomes one whose strerror is its text."""
+    if err.filename is not None:
+        return err
+    if err.errno is not None and err.strerror is not None:
         err.filename = str(path)
+        return err
+    return OSError(err.errno, " ".join(str(err).split()) or type(err).__name__, str(path))
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -60,8 +65,7 @@ def atomic_open(path: Path, mode: str = "wb", *, durable: bool = False) -> Itera
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as err:
-        _name_target(err, path.parent)
-        raise
+        raise _named(err, path.parent)
     try:
         with os.fdopen(fd, mode) as handle:
             yield handle
@@ -76,7 +80,7 @@ def atomic_open(path: Path, mode: str = "wb", *, durable: bool = False) -> Itera
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
         if isinstance(err, OSError):
-            _name_target(err, path)
+            raise _named(err, path)
         raise
 
 
@@ -100,8 +104,7 @@ def staging_dir(parent: Path, name: str) -> Path:
         staged = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=parent))
         os.chmod(staged, _DIR_MODE)
     except OSError as err:
-        _name_target(err, parent)
-        raise
+        raise _named(err, parent)
     return staged
 
 
