@@ -36,14 +36,12 @@ _DIR_MODE = 0o777 & ~_current_umask()
 
 
 def _named(err: OSError, path: Path) -> OSError:
-    """``err`` naming ``path`` when it names no file (a write on a full disk names none); an error
-    without errno (numpy's "N requested and M written") becomes one whose strerror is its text."""
+    """``err`` naming ``path`` when it names no file (a write on a full disk names none): a new
+    OSError of the same errno (so the same subclass) and text."""
     if err.filename is not None:
         return err
-    if err.errno is not None and err.strerror is not None:
-        err.filename = str(path)
-        return err
-    return OSError(err.errno, " ".join(str(err).split()) or type(err).__name__, str(path))
+    reason = err.strerror or " ".join(str(err).split()) or type(err).__name__
+    return OSError(err.errno, reason, str(path))
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -65,7 +63,7 @@ def atomic_open(path: Path, mode: str = "wb", *, durable: bool = False) -> Itera
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as err:
-        raise _named(err, path.parent)
+        raise _named(err, path.parent) from err
     try:
         with os.fdopen(fd, mode) as handle:
             yield handle
@@ -80,7 +78,7 @@ def atomic_open(path: Path, mode: str = "wb", *, durable: bool = False) -> Itera
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
         if isinstance(err, OSError):
-            raise _named(err, path)
+            raise _named(err, path) from err
         raise
 
 
@@ -104,7 +102,7 @@ def staging_dir(parent: Path, name: str) -> Path:
         staged = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=parent))
         os.chmod(staged, _DIR_MODE)
     except OSError as err:
-        raise _named(err, parent)
+        raise _named(err, parent) from err
     return staged
 
 
