@@ -36,10 +36,8 @@ _DIR_MODE = 0o777 & ~_current_umask()
 
 
 def _named(err: OSError, path: Path) -> OSError:
-    """``err`` naming ``path`` when it names no file (a write on a full disk names none): a new
-    OSError of the same errno (so the same subclass) and text."""
-    if err.filename is not None:
-        return err
+    """A new OSError of ``err``'s errno (so the same subclass) and text naming ``path``, for an
+    error that names no file (a write on a full disk names none)."""
     reason = err.strerror or " ".join(str(err).split()) or type(err).__name__
     return OSError(err.errno, reason, str(path))
 
@@ -63,7 +61,9 @@ def atomic_open(path: Path, mode: str = "wb", *, durable: bool = False) -> Itera
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as err:
-        raise _named(err, path.parent) from err
+        if err.filename is None:
+            raise _named(err, path.parent) from err
+        raise
     try:
         with os.fdopen(fd, mode) as handle:
             yield handle
@@ -77,7 +77,7 @@ def atomic_open(path: Path, mode: str = "wb", *, durable: bool = False) -> Itera
     except BaseException as err:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
-        if isinstance(err, OSError):
+        if isinstance(err, OSError) and err.filename is None:
             raise _named(err, path) from err
         raise
 
@@ -102,7 +102,9 @@ def staging_dir(parent: Path, name: str) -> Path:
         staged = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=parent))
         os.chmod(staged, _DIR_MODE)
     except OSError as err:
-        raise _named(err, parent) from err
+        if err.filename is None:
+            raise _named(err, parent) from err
+        raise
     return staged
 
 
