@@ -13,6 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib import _opencv
+from calib.transforms import check_rotation
+from calib.validate import check_intrinsics, check_projection
 from occ_ingest.errors import CalibrationError
 
 F64 = NDArray[np.float64]
@@ -78,8 +80,6 @@ class CameraModel:
         if K.size != 9:
             raise CalibrationError(f"camera K must have 9 values (3 x 3), got {K.size}")
         K = K.reshape(3, 3)
-        if not (K[0, 0] > 0 and K[1, 1] > 0 and np.isclose(K[2, 2], 1.0)):
-            raise CalibrationError(f"camera K must have fx, fy > 0 and K[2,2] = 1, got {K.tolist()}")
         D = np.asarray(self.D, np.float64).reshape(-1)
         if self.model == "equidistant":
             if D.size == 0:
@@ -102,10 +102,11 @@ class CameraModel:
             if P.size != 12:
                 raise CalibrationError(f"camera P must have 12 values (3 x 4), got {P.size}")
             object.__setattr__(self, "P", P.reshape(3, 4))
-        for name in ("K", "D", "R", "P"):
-            value = getattr(self, name)
-            if value is not None and not np.all(np.isfinite(value)):
-                raise CalibrationError(f"camera {name} contains NaN or inf")
+        check_intrinsics(K, D, self.width, self.height, "camera")
+        if self.R is not None:
+            check_rotation(self.R, "camera R (rectification rotation)")
+        if self.P is not None:
+            check_projection(self.P, "camera P")
 
     @property
     def size(self) -> tuple[int, int]:

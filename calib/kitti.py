@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.validate import check_projection, check_rigid
 from occ_ingest import atomic
 from occ_ingest.errors import CalibrationError, FormatError
 from occ_ingest.textio import read_text
@@ -35,10 +36,10 @@ class KittiCalib:
 
     def __post_init__(self) -> None:
         for key, matrix in self.projections.items():
-            if np.asarray(matrix).shape != (3, 4):
-                raise CalibrationError(f"calib {key} must be 3 x 4, got {np.asarray(matrix).shape}")
+            check_projection(matrix, f"calib {key}")
         if np.asarray(self.T_cam_lidar).shape != (4, 4):
             raise CalibrationError(f"calib Tr must be 4 x 4, got {np.asarray(self.T_cam_lidar).shape}")
+        check_rigid(self.T_cam_lidar, "calib Tr (LiDAR -> camera 0)")
 
     @property
     def P0(self) -> NDArray[np.float64]:
@@ -91,7 +92,10 @@ def parse_calib_text(text: str, source: str = "calib.txt") -> KittiCalib:
     T_cam_lidar = _homogeneous(values.pop(tr_key).reshape(3, 4))
     if not all(np.all(np.isfinite(m)) for m in [*projections.values(), T_cam_lidar]):
         raise CalibrationError(f"{source}: calibration contains NaN or inf")
-    return KittiCalib(projections=projections, T_cam_lidar=T_cam_lidar, extra=values)
+    try:
+        return KittiCalib(projections=projections, T_cam_lidar=T_cam_lidar, extra=values)
+    except CalibrationError as err:
+        raise CalibrationError(f"{source}: {err}") from err
 
 
 def read_calib(path: Path) -> KittiCalib:
@@ -222,7 +226,7 @@ def read_kitti_raw_velo_to_cam(path: Path) -> NDArray[np.float64]:
     T = np.eye(4)
     T[:3, :3] = R.reshape(3, 3)
     T[:3, 3] = t
-    return T
+    return check_rigid(T, f"{path} (R, T)")
 
 
 def write_kitti_raw_velo_to_cam(path: Path, T_cam0_velo: NDArray[np.floating], calib_time: str = "") -> None:

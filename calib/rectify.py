@@ -17,7 +17,8 @@ from numpy.typing import NDArray
 from calib import _opencv
 from calib.camera import CameraModel
 from calib.kitti import KittiCalib
-from calib.transforms import check_rotation, make_T
+from calib.transforms import make_T
+from calib.validate import check_rigid
 from occ_ingest.errors import CalibrationError, InputError
 
 F64 = NDArray[np.float64]
@@ -106,10 +107,7 @@ def rectify_stereo(
         raise CalibrationError(f"stereo cameras differ in size ({left.size} vs {right.size})")
     if not 0.0 <= alpha <= 1.0:
         raise CalibrationError(f"alpha must be in [0, 1], got {alpha}")
-    T = np.asarray(T_right_left, np.float64)
-    if T.shape != (4, 4):
-        raise CalibrationError(f"T_right_left must be 4 x 4, got {T.shape}")
-    check_rotation(T[:3, :3], "stereo rotation (T_right_left)")
+    T = check_rigid(T_right_left, "stereo extrinsics T_right_left")
     t = T[:3, 3]
     if not abs(t[0]) > max(abs(t[1]), abs(t[2])):
         raise CalibrationError(f"stereo translation {t.tolist()} m is not horizontal (|T_x| must dominate)")

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from calib.camera import CameraModel, model_from_name
 from calib.transforms import invert_T, make_T, matrix_to_quat, quat_to_matrix
+from calib.validate import MAX_POSE_TRANSLATION_M, check_rigid
 from occ_ingest import atomic
 from occ_ingest.errors import CalibrationError, FormatError
 from occ_ingest.textio import read_text
@@ -228,8 +229,10 @@ def _transform_from_stamped(item: Any, source: str) -> Transform:
         raise FormatError(
             f"{source}: transform {parent} -> {child} has missing or non-numeric values"
         ) from err
-    R = quat_to_matrix(q[0], q[1], q[2], q[3], source=f"{source} ({parent} -> {child})")
-    return Transform(str(parent).lstrip("/"), str(child).lstrip("/"), make_T(R, t))
+    where = f"{source} ({parent} -> {child})"
+    R = quat_to_matrix(q[0], q[1], q[2], q[3], source=where)
+    T = check_rigid(make_T(R, t), where, max_translation_m=MAX_POSE_TRANSLATION_M)  # TF holds odom too
+    return Transform(str(parent).lstrip("/"), str(child).lstrip("/"), T)
 
 
 def transforms_from_msg(msg: Any, source: str = "TFMessage") -> list[Transform]:

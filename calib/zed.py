@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from calib import _opencv
 from calib.camera import CameraModel
 from calib.transforms import check_rotation, make_T
+from calib.validate import check_rigid
 from occ_ingest import atomic
 from occ_ingest.errors import CalibrationError, FormatError, InputError
 
@@ -51,6 +52,9 @@ class ZedStereo:
     right: CameraModel
     T_right_left: F64
 
+    def __post_init__(self) -> None:
+        check_rigid(self.T_right_left, "ZED stereo extrinsics (Baseline, TY, TZ, RX/CV/RZ)")
+
     @property
     def baseline_m(self) -> float:
         """Baseline in metres (positive: minus T_x)."""
@@ -69,9 +73,12 @@ def _float(section: Mapping[str, str], key: str, where: str) -> float:
     if key not in section:
         raise FormatError(f"{where}: missing key {key!r}")
     try:
-        return float(section[key])
+        value = float(section[key])
     except ValueError as err:
         raise FormatError(f"{where}: {key} = {section[key]!r} is not a number") from err
+    if not np.isfinite(value):
+        raise FormatError(f"{where}: {key} = {section[key]!r} is not a finite number")
+    return value
 
 
 def _disto(parser: configparser.ConfigParser, side: str, where: str) -> tuple[F64, str] | None:

@@ -7,13 +7,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.validate import check_poses
 from occ_ingest import atomic
 from occ_ingest.errors import FormatError
 from occ_ingest.textio import read_text
 
 
 def read_poses(path: Path) -> NDArray[np.float64]:
-    """Read poses as float64 (N, 4, 4); the frame convention is the file's (see README)."""
+    """Read poses as float64 (N, 4, 4); the frame convention is the file's (see README). Each must
+    be a rigid transform (:func:`calib.validate.check_poses`)."""
     path = Path(path)
     lines = read_text(path, "KITTI poses.txt").splitlines()
     rows = []
@@ -32,6 +34,7 @@ def read_poses(path: Path) -> NDArray[np.float64]:
         poses[:, :3, :4] = np.asarray(rows).reshape(-1, 3, 4)
     if not np.all(np.isfinite(poses)):
         raise FormatError(f"{path}: poses contain NaN or inf")
+    check_poses(poses, str(path))
     return poses
 
 

@@ -36,7 +36,7 @@ def test_calib_round_trip_without_blank_lines(tmp_path: Path) -> None:
 def test_reader_keeps_extra_keys(tmp_path: Path) -> None:
     path = tmp_path / "calib.txt"
     path.write_text(
-        "P0: " + " ".join(["1"] * 12) + "\nTr: " + " ".join(["0"] * 12) + "\n\nR0_rect: 1 0 0 0 1 0 0 0 1\n"
+        "P0: " + " ".join(["1"] * 12) + "\nTr: 1 0 0 0 0 1 0 0 0 0 1 0\n\nR0_rect: 1 0 0 0 1 0 0 0 1\n"
     )
     calib = read_calib(path)
     assert calib.extra["R0_rect"].tolist() == [1, 0, 0, 0, 1, 0, 0, 0, 1]

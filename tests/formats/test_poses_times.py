@@ -13,7 +13,9 @@ from ..conftest import fixture_path
 def test_poses_round_trip(tmp_path: Path) -> None:
     rng = np.random.default_rng(2)
     poses = np.tile(np.eye(4), (5, 1, 1))
-    poses[:, :3, :4] = rng.normal(size=(5, 3, 4))
+    rotations, _ = np.linalg.qr(rng.normal(size=(5, 3, 3)))
+    poses[:, :3, :3] = rotations * np.sign(np.linalg.det(rotations))[:, None, None]  # proper rotations
+    poses[:, :3, 3] = rng.normal(size=(5, 3)) * 100
     write_poses(tmp_path / "poses.txt", poses)
     np.testing.assert_allclose(read_poses(tmp_path / "poses.txt"), poses, rtol=1e-9)
 
