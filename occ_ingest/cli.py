@@ -10,15 +10,19 @@ traceback instead.
 
 from __future__ import annotations
 
+import functools
 import importlib
+import math
 import sys
-from typing import Annotated
+import typing
+from collections.abc import Callable, Iterator
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
 
 from occ_ingest import __version__
-from occ_ingest.errors import OccIngestError
+from occ_ingest.errors import ConfigError, OccIngestError
 
 # Each module defines ``register(app)``; a command is listed here once it works end to end.
 COMMAND_MODULES = ("check", "stu", "simulate", "view", "bag2kitti", "zed2kitti", "calib", "eval")
@@ -52,8 +56,43 @@ def _root(
     _state["debug"] = debug
 
 
+def _option_name(func: Callable[..., Any], name: str) -> str:
+    """The flag of parameter ``name`` of a command function (``--max-depth``)."""
+    hint = typing.get_type_hints(func, include_extras=True).get(name)
+    for meta in getattr(hint, "__metadata__", ()):
+        decls = [d for d in getattr(meta, "param_decls", None) or () if d.startswith("--")]
+        if decls:
+            return str(decls[0])
+    return "--" + name.replace("_", "-")
+
+
+def _finite_floats(func: Callable[..., Any]) -> Callable[..., Any]:
+    """``func`` refusing non-finite float options: Typer parses ``nan`` and ``inf`` as floats, and
+    ``nan`` passes every ``<=`` range check. Applied to every command below, so no option escapes."""
+
+    @functools.wraps(func)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        for name, value in kwargs.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ConfigError(f"{_option_name(func, name)} {value}: expected a finite number")
+        return func(*args, **kwargs)
+
+    return checked
+
+
+def _commands(typer_app: typer.Typer) -> Iterator[Any]:
+    """The registered command infos of an app and of its sub-apps (``calib stu`` ...)."""
+    yield from typer_app.registered_commands
+    for group in typer_app.registered_groups:
+        if group.typer_instance is not None:
+            yield from _commands(group.typer_instance)
+
+
 for _name in COMMAND_MODULES:
     importlib.import_module(f"occ_ingest.commands.{_name}").register(app)
+for _info in _commands(app):
+    if _info.callback is not None:
+        _info.callback = _finite_floats(_info.callback)
 
 
 def _is_usage_error(err: Exception) -> bool:

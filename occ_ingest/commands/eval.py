@@ -74,6 +74,13 @@ class EvalConfig:
 
         if any(not math.isfinite(r) or r <= 0 for r in self.radii_m):
             raise ConfigError(f"--radius values must be positive metres, got {list(self.radii_m)}")
+        # A larger radius dilates past the whole grid: it only costs time (and memory).
+        max_radius_m = max(SEMANTIC_KITTI_GRID.dims) * SEMANTIC_KITTI_GRID.voxel_size
+        if max(self.radii_m, default=0.0) > max_radius_m:
+            raise ConfigError(
+                f"--radius values must be at most {max_radius_m:g} m (the grid's largest extent), "
+                f"got {list(self.radii_m)}"
+            )
         if list(self.radii_m) != sorted(set(self.radii_m)):
             raise ConfigError(f"--radius values must be distinct and increasing, got {list(self.radii_m)}")
         vox = tuple(radius_to_voxels(r, SEMANTIC_KITTI_GRID.voxel_size) for r in self.radii_m)
