@@ -760,8 +760,12 @@ class RerunRecorder:
         """:meth:`finish`, close the sinks, move the .rrd into place; returns its path (None: not saved)."""
         if self._closed:
             return self.path
-        self.finish()
-        self.rec.disconnect()
+        try:
+            self.finish()
+            self.rec.disconnect()
+        except BaseException:
+            self._discard()  # e.g. the file writer gave up on a full disk: no .tmp stays behind
+            raise
         self._closed = True
         if self._tmp is not None and self.path is not None:
             os.replace(self._tmp, self.path)
