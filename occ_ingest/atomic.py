@@ -39,6 +39,8 @@ def _named(err: OSError, path: Path) -> OSError:
     """A new OSError of ``err``'s errno (so the same subclass) and text naming ``path``, for an
     error that names no file (a write on a full disk names none)."""
     reason = err.strerror or " ".join(str(err).split()) or type(err).__name__
+    if err.errno is None and "requested and" in reason:  # numpy's tofile reports a short write so
+        reason += " (a short write: is the disk full?)"
     return OSError(err.errno, reason, str(path))
 
 
