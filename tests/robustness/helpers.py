@@ -27,7 +27,22 @@ def make_stu(root: Path, scans: int = 3, points: int = 400) -> Path:
 
 def stu_args(root: Path, out: Path, *extra: object) -> list[object]:
     """``occ-ingest stu`` arguments for the sequence of :func:`make_stu` (every scan an output frame)."""
-    return ["stu", "--root", root, "--seq", SEQ, "--out", out, "--poses", "file", "--future", 2, "--stride", 1, *extra]
+    return [
+        "stu",
+        "--root",
+        root,
+        "--seq",
+        SEQ,
+        "--out",
+        out,
+        "--poses",
+        "file",
+        "--future",
+        2,
+        "--stride",
+        1,
+        *extra,
+    ]
 
 
 def assert_one_error(code: int, err: str, *names: str) -> str:
@@ -62,7 +77,7 @@ def leftovers(folder: Path) -> list[Path]:
 def cli_process(*args: object, **kwargs: object) -> subprocess.Popen[str]:
     """``python -m occ_ingest ARGS`` in a child process running this worktree's code."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.Popen(  # noqa: S603
+    return subprocess.Popen(
         [sys.executable, "-m", "occ_ingest", *map(str, args)],
         cwd=REPO,
         env=env,

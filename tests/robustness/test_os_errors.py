@@ -100,11 +100,13 @@ def test_read_only_output_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 def tiny_tmpfs(tmp_path: Path):  # type: ignore[no-untyped-def]
     mount = tmp_path / "tmpfs"
     mount.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=192k", "tmpfs", str(mount)], capture_output=True)  # noqa: S607
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=192k", "tmpfs", str(mount)], check=False, capture_output=True
+    )
     if done.returncode != 0:
         pytest.skip("cannot mount a tmpfs here (not root or not allowed): the ENOSPC tests above cover it")
     yield mount
-    subprocess.run(["umount", str(mount)], check=False)  # noqa: S607
+    subprocess.run(["umount", str(mount)], check=False)
 
 
 def test_real_full_disk(tiny_tmpfs: Path, stu_input: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
