@@ -125,6 +125,18 @@ def remove_stale_staging(parent: Path, name: str) -> list[Path]:
     return stale
 
 
+def remove_stale_temporaries(folder: Path) -> int:
+    """Remove the temporary files (``.<name>.XXXXXXXX.tmp``) that killed runs left under ``folder``;
+    returns how many. As :func:`remove_stale_staging`: only while holding the output's lock."""
+    count = 0
+    if Path(folder).is_dir():
+        for path in Path(folder).rglob(".*.tmp"):
+            if path.is_file() and not path.is_symlink():
+                path.unlink()
+                count += 1
+    return count
+
+
 def replace_dir(staged: Path, final: Path) -> None:
     """Move the complete folder ``staged`` to ``final``, replacing what is there.
 

@@ -141,6 +141,7 @@ def stu(
     from rich.table import Table
 
     from converters.stu import StuConfig, convert_sequence, open_sequence
+    from occ_ingest import atomic
     from occ_ingest.aggregation import ScanFilter
     from occ_ingest.locking import output_lock
     from occ_ingest.odometry import OdometryConfig
@@ -190,6 +191,8 @@ def stu(
             transient=False,
         ) as bar,
     ):
+        for folder in (Path(out) / sequence.name, Path(out) / "labels" / sequence.name):
+            atomic.remove_stale_temporaries(folder)  # left by a killed run (we hold the lock)
         tasks: dict[str, TaskID] = {}
 
         def progress(stage: str, done: int, total: int) -> None:
