@@ -7,6 +7,8 @@ import hashlib
 import os
 import subprocess
 import sys
+import tracemalloc
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +45,17 @@ def stu_args(root: Path, out: Path, *extra: object) -> list[object]:
         1,
         *extra,
     ]
+
+
+def traced(run: Callable[..., tuple[int, str, str]], *args: object) -> tuple[int, str, int]:
+    """(exit code, stderr, peak bytes allocated) of ``run(*args)`` (the ``run_cli`` fixture), the
+    peak as traced by tracemalloc (numpy reports its array allocations to it)."""
+    tracemalloc.start()
+    try:
+        code, _, err = run(*args)
+        return code, err, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
 
 
 def assert_one_error(code: int, err: str, *names: str) -> str:

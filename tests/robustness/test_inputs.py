@@ -6,7 +6,6 @@ from __future__ import annotations
 import io
 import random
 import shutil
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ import pytest
 
 from occ_ingest.errors import FormatError
 from tests.conftest import fixture_path
-from tests.robustness.helpers import SEQ, assert_one_error, leftovers, make_stu, snapshot, stu_args
+from tests.robustness.helpers import SEQ, assert_one_error, leftovers, make_stu, snapshot, stu_args, traced
 
 NOT_UTF8 = b"\xff\xfe\x00garbage \xc3\x28\n"
 ROS1_BAG = "ouster-sdk/tests/bags/512x10_raw.bag"
@@ -132,12 +131,7 @@ def test_random_label_ids_do_not_size_the_vote(stu_input: Path, tmp_path: Path, 
     rng = np.random.default_rng(0)
     for label in (stu_input / SEQ / "labels").glob("*.label"):
         rng.integers(0, 2**32, label.stat().st_size // 4, dtype=np.uint32).tofile(label)
-    tracemalloc.start()
-    try:
-        code, _, err = run_cli(*stu_args(stu_input, tmp_path / "out", "--frames", "0:1"))
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    code, err, peak = traced(run_cli, *stu_args(stu_input, tmp_path / "out", "--frames", "0:1"))
     assert code == 0, err
     assert peak < 400 * 2**20, peak
 

@@ -5,16 +5,22 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-import tracemalloc
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.robustness.helpers import SEQ, assert_one_error, make_stu, snapshot, stu_args
+from tests.robustness.helpers import SEQ, assert_one_error, make_stu, snapshot, stu_args, traced
 
-TARGETS = ("velodyne/000000.bin", "velodyne/000001.bin", "labels/000001.label", "poses.txt", "calib.txt", "times.txt")
+TARGETS = (
+    "velodyne/000000.bin",
+    "velodyne/000001.bin",
+    "labels/000001.label",
+    "poses.txt",
+    "calib.txt",
+    "times.txt",
+)
 ALLOCATION_BOUND = 512 * 2**20
 """Peak traced allocation of one run (a frame's grids are ~100 MB; a 65536-id dense vote would be 256 GiB)."""
 
@@ -54,12 +60,7 @@ def test_random_corruption_never_crashes(
         shutil.copytree(valid_set, root)
         _corrupt(root / SEQ / target, action, where, data)
         before = snapshot(root)
-        tracemalloc.start()
-        try:
-            code, _, err = run_cli(*stu_args(root, work / "out", "--frames", "0:1"))
-            peak = tracemalloc.get_traced_memory()[1]
-        finally:
-            tracemalloc.stop()
+        code, err, peak = traced(run_cli, *stu_args(root, work / "out", "--frames", "0:1"))
         assert peak < ALLOCATION_BOUND, peak
         if code != 0:
             assert_one_error(code, err)
