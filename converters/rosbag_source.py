@@ -62,6 +62,9 @@ def _bag_errors() -> tuple[type[BaseException], ...]:
         struct.error,
         OSError,
         ValueError,  # UnicodeDecodeError of a damaged string too
+        TypeError,  # a damaged .db3 row whose data is NULL
+        OverflowError,  # a damaged .mcap record length
+        MemoryError,  # ... or one claiming gigabytes
         KeyError,
         IndexError,
         AssertionError,

@@ -105,6 +105,35 @@ def _write_db3(folder: Path) -> Path:
     return next(folder.glob("*.db3"))
 
 
+def test_mcap_overwritten_anywhere_is_a_format_error(tmp_path: Path) -> None:
+    from converters.rosbag_source import BagSource
+
+    try:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        pytest.skip("this rosbags version writes no .mcap")
+    store, msgtype = get_typestore(Stores.ROS2_HUMBLE), "std_msgs/msg/String"
+    bag = tmp_path / "bag"
+    with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection("/chatter", msgtype, typestore=store)
+        for k in range(300):
+            writer.write(
+                connection, k * 1000, store.serialize_cdr(store.types[msgtype](data=f"m{k}" * 20), msgtype)
+            )
+    mcap = next(bag.glob("*.mcap"))
+    for seed in range(20):
+        damaged = tmp_path / f"damaged{seed}"
+        shutil.copytree(bag, damaged)
+        _overwrite(damaged / mcap.name, random.Random(seed).randrange(mcap.stat().st_size), 64, seed)
+        try:
+            with BagSource([damaged]) as opened:
+                for _ in opened.messages(["/chatter"]):
+                    pass
+        except FormatError as err:
+            assert str(damaged) in str(err)
+
+
 def test_damaged_db3(tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
     from converters.rosbag_source import BagSource
 
