@@ -65,6 +65,20 @@ def test_stereo_writer_holds_the_lock_until_commit_or_abort(tmp_path: Path) -> N
         pass
 
 
+def test_bag2kitti_into_a_locked_output_is_refused(tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
+    from tests.conftest import fixture_path
+    from tests.live.bagfixtures import EUROC_MAV0, load_euroc, write_stereo_bag
+
+    bag = write_stereo_bag(tmp_path / "run.bag", *load_euroc(fixture_path(EUROC_MAV0)))
+    out = tmp_path / "out"
+    with output_lock(out / "sequences" / "00"):
+        code, _, err = run_cli("bag2kitti", bag, "--out", out, "--workers", 0)
+        assert_one_error(code, err, str(out / "sequences" / "00"), "another occ-ingest run")
+    assert leftovers(out) == []
+    code, _, err = run_cli("bag2kitti", bag, "--out", out, "--workers", 0)  # free again
+    assert code == 0, err
+
+
 def test_two_processes_into_one_output(tmp_path: Path) -> None:
     out = tmp_path / "sim"
     first = cli_process("simulate", "--out", out, "--scans", 20, "--no-images")
