@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.validate import check_projection, check_rigid
 from occ_ingest import atomic
-from occ_ingest.errors import CalibrationError, FormatError, InputError
+from occ_ingest.errors import CalibrationError, FormatError
+from occ_ingest.textio import read_text
 
 PROJECTION_KEYS = ("P0", "P1", "P2", "P3")
 
@@ -34,10 +36,10 @@ class KittiCalib:
 
     def __post_init__(self) -> None:
         for key, matrix in self.projections.items():
-            if np.asarray(matrix).shape != (3, 4):
-                raise CalibrationError(f"calib {key} must be 3 x 4, got {np.asarray(matrix).shape}")
+            check_projection(matrix, f"calib {key}")
         if np.asarray(self.T_cam_lidar).shape != (4, 4):
             raise CalibrationError(f"calib Tr must be 4 x 4, got {np.asarray(self.T_cam_lidar).shape}")
+        check_rigid(self.T_cam_lidar, "calib Tr (LiDAR -> camera 0)")
 
     @property
     def P0(self) -> NDArray[np.float64]:
@@ -90,17 +92,16 @@ def parse_calib_text(text: str, source: str = "calib.txt") -> KittiCalib:
     T_cam_lidar = _homogeneous(values.pop(tr_key).reshape(3, 4))
     if not all(np.all(np.isfinite(m)) for m in [*projections.values(), T_cam_lidar]):
         raise CalibrationError(f"{source}: calibration contains NaN or inf")
-    return KittiCalib(projections=projections, T_cam_lidar=T_cam_lidar, extra=values)
+    try:
+        return KittiCalib(projections=projections, T_cam_lidar=T_cam_lidar, extra=values)
+    except CalibrationError as err:
+        raise CalibrationError(f"{source}: {err}") from err
 
 
 def read_calib(path: Path) -> KittiCalib:
     """Read a KITTI odometry ``calib.txt``."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
-    return parse_calib_text(text, str(path))
+    return parse_calib_text(read_text(path, "KITTI calib.txt"), str(path))
 
 
 def format_calib(calib: KittiCalib) -> str:
@@ -195,10 +196,7 @@ def parse_kitti_raw_cam_to_cam(text: str, source: str = "calib_cam_to_cam.txt") 
 def read_kitti_raw_cam_to_cam(path: Path) -> KittiRawCalib:
     """Read a KITTI raw ``calib_cam_to_cam.txt``."""
     path = Path(path)
-    try:
-        return parse_kitti_raw_cam_to_cam(path.read_text(), str(path))
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
+    return parse_kitti_raw_cam_to_cam(read_text(path, "KITTI raw calib_cam_to_cam.txt"), str(path))
 
 
 def format_kitti_raw_cam_to_cam(raw: KittiRawCalib) -> str:
@@ -218,10 +216,7 @@ def read_kitti_raw_velo_to_cam(path: Path) -> NDArray[np.float64]:
     """``T_cam0_velo`` (4, 4), metres, of a KITTI raw ``calib_velo_to_cam.txt`` (``R`` 9, ``T`` 3);
     it maps velodyne points to the *unrectified* camera 0."""
     path = Path(path)
-    try:
-        lines = _split_lines(path.read_text(), str(path))
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
+    lines = _split_lines(read_text(path, "KITTI raw calib_velo_to_cam.txt"), str(path))
     if "R" not in lines or "T" not in lines:
         raise CalibrationError(f"{path}: needs 'R:' (9 values) and 'T:' (3 values) lines")
     R, t = _numbers("R", lines["R"], str(path)), _numbers("T", lines["T"], str(path))
@@ -230,7 +225,7 @@ def read_kitti_raw_velo_to_cam(path: Path) -> NDArray[np.float64]:
     T = np.eye(4)
     T[:3, :3] = R.reshape(3, 3)
     T[:3, 3] = t
-    return T
+    return check_rigid(T, f"{path} (R, T)")
 
 
 def write_kitti_raw_velo_to_cam(path: Path, T_cam0_velo: NDArray[np.floating], calib_time: str = "") -> None:

@@ -23,8 +23,10 @@ from numpy.typing import NDArray
 
 from calib.camera import CameraModel, model_from_name
 from calib.transforms import invert_T, make_T, matrix_to_quat, quat_to_matrix
+from calib.validate import MAX_POSE_TRANSLATION_M, check_rigid
 from occ_ingest import atomic
-from occ_ingest.errors import CalibrationError, FormatError, InputError
+from occ_ingest.errors import CalibrationError, FormatError
+from occ_ingest.textio import read_text
 
 F64 = NDArray[np.float64]
 
@@ -44,18 +46,6 @@ class Transform:
     parent: str
     child: str
     T_parent_child: F64
-
-
-def _read_text(path: Path) -> str:
-    path = Path(path)
-    try:
-        return path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
-    except IsADirectoryError as err:
-        raise InputError(f"{path}: is a folder, expected a YAML file") from err
-    except UnicodeDecodeError as err:
-        raise FormatError(f"{path}: not a text file") from err
 
 
 def _blocks(text: str) -> list[tuple[str | None, str]]:
@@ -163,7 +153,7 @@ def read_camera_infos(path: Path) -> dict[str, CameraModel]:
     """
     path = Path(path)
     messages: list[tuple[str | None, Mapping[str, Any]]] = []
-    for label, body in _blocks(_read_text(path)):
+    for label, body in _blocks(read_text(path, "YAML file")):
         doc = _load_yaml(body, str(path))
         if doc is None:
             continue
@@ -239,8 +229,10 @@ def _transform_from_stamped(item: Any, source: str) -> Transform:
         raise FormatError(
             f"{source}: transform {parent} -> {child} has missing or non-numeric values"
         ) from err
-    R = quat_to_matrix(q[0], q[1], q[2], q[3], source=f"{source} ({parent} -> {child})")
-    return Transform(str(parent).lstrip("/"), str(child).lstrip("/"), make_T(R, t))
+    where = f"{source} ({parent} -> {child})"
+    R = quat_to_matrix(q[0], q[1], q[2], q[3], source=where)
+    T = check_rigid(make_T(R, t), where, max_translation_m=MAX_POSE_TRANSLATION_M)  # TF holds odom too
+    return Transform(str(parent).lstrip("/"), str(child).lstrip("/"), T)
 
 
 def transforms_from_msg(msg: Any, source: str = "TFMessage") -> list[Transform]:
@@ -254,7 +246,7 @@ def transforms_from_msg(msg: Any, source: str = "TFMessage") -> list[Transform]:
 def read_tf_dump(path: Path) -> list[Transform]:
     """Transforms of a TF dump: multi-document YAML of TFMessage / TransformStamped (or lists of them)."""
     path = Path(path)
-    text = _read_text(path)
+    text = read_text(path, "YAML file")
     try:
         docs = list(yaml.safe_load_all(text))
     except yaml.YAMLError as err:

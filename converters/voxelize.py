@@ -196,7 +196,9 @@ class GatedScan:
 
     xyz_rows: NDArray[np.float32]  # (3, M) gated points, LiDAR frame, rows x, y, z (the vote's layout)
     label_values: NDArray[np.int64]  # (L,) distinct raw semantic ids of the gated points, sorted
-    label_index: NDArray[np.int8] | NDArray[np.int16]  # (M,) index of each point's raw id in label_values
+    label_index: (
+        NDArray[np.int8] | NDArray[np.int16] | NDArray[np.int32]
+    )  # (M,) index of each point's raw id in label_values
     n_raw: int
     nonfinite: int  # NaN/inf points dropped
     has_labels: bool  # the source gives labels (else all 0)
@@ -247,7 +249,8 @@ def gate_scan(
     # The distinct raw ids and each point's index among them (np.unique without its sort).
     values = np.flatnonzero(np.bincount(kept_labels))
     index_of = np.zeros(
-        values[-1] + 1 if values.size else 0, dtype=np.int8 if values.size < 128 else np.int16
+        values[-1] + 1 if values.size else 0,
+        dtype=np.int8 if values.size < 128 else np.int16 if values.size < 32768 else np.int32,
     )
     index_of[values] = np.arange(values.size)
     return GatedScan(

@@ -1,21 +1,29 @@
 """The ``occ-ingest`` command line: a Typer app; each capability registers its own subcommand.
 
 Library code raises :class:`OccIngestError`; only this module prints it (``error: ...`` on one
-line on stderr) and chooses the exit code 1. ``--debug`` shows the traceback instead.
+line on stderr) and chooses the exit code 1. Failures the library does not foresee one by one are
+mapped here too, once for every command: an ``OSError`` (missing folder, read-only or full disk,
+symlink loop...) becomes ``error: <path>: <what the system said>``, text that is not UTF-8, an
+allocation that fails and Rerun's file writer giving up each get one line. ``--debug`` shows the
+traceback instead.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
+import math
 import os
 import sys
-from typing import Annotated
+import typing
+from collections.abc import Callable, Iterator
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
 
 from occ_ingest import __version__
-from occ_ingest.errors import OccIngestError
+from occ_ingest.errors import ConfigError, OccIngestError
 
 # The application chooses numba's threading layer (a library import must not): numba would try TBB
 # first and warn that the TBB bundled with other wheels is too old; OpenMP is thread-safe and always
@@ -69,13 +77,74 @@ def _root(
     _state["debug"] = debug
 
 
+def _option_name(func: Callable[..., Any], name: str) -> str:
+    """The flag of parameter ``name`` of a command function (``--max-depth``)."""
+    hint = typing.get_type_hints(func, include_extras=True).get(name)
+    for meta in getattr(hint, "__metadata__", ()):
+        decls = [d for d in getattr(meta, "param_decls", None) or () if d.startswith("--")]
+        if decls:
+            return str(decls[0])
+    return "--" + name.replace("_", "-")
+
+
+def _finite_floats(func: Callable[..., Any]) -> Callable[..., Any]:
+    """``func`` refusing non-finite float options: Typer parses ``nan`` and ``inf`` as floats, and
+    ``nan`` passes every ``<=`` range check. Applied to every command below, so no option escapes."""
+
+    @functools.wraps(func)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        for name, value in kwargs.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ConfigError(f"{_option_name(func, name)} {value}: expected a finite number")
+        return func(*args, **kwargs)
+
+    return checked
+
+
+def _commands(typer_app: typer.Typer) -> Iterator[Any]:
+    """The registered command infos of an app and of its sub-apps (``calib stu`` ...)."""
+    yield from typer_app.registered_commands
+    for group in typer_app.registered_groups:
+        if group.typer_instance is not None:
+            yield from _commands(group.typer_instance)
+
+
 for _name in COMMAND_MODULES:
     importlib.import_module(f"occ_ingest.commands.{_name}").register(app)
+for _info in _commands(app):
+    if _info.callback is not None:
+        _info.callback = _finite_floats(_info.callback)
 
 
 def _is_usage_error(err: Exception) -> bool:
     """Click's (or Typer's vendored click's) usage and parameter errors: they know how to show themselves."""
     return callable(getattr(err, "show", None)) and isinstance(getattr(err, "exit_code", None), int)
+
+
+def _os_error_message(err: OSError) -> str:
+    """``<path>: <reason>`` of an OSError (``<path> -> <path2>`` for a rename, no path when unknown)."""
+    reason = err.strerror or " ".join(str(err).split()) or type(err).__name__
+    if err.filename is None:
+        return reason
+    where = str(err.filename) + (f" -> {err.filename2}" if err.filename2 is not None else "")
+    return f"{where}: {reason}"
+
+
+def _unexpected_error_message(err: BaseException) -> str | None:
+    """The one-line message of a failure outside the library's own errors, None for a bug."""
+    if isinstance(err, FileExistsError):  # mkdir(parents=True, exist_ok=True) met a file
+        return _os_error_message(err) + " (expected a folder)"
+    if isinstance(err, OSError):
+        return _os_error_message(err)
+    if isinstance(err, UnicodeDecodeError):
+        return f"a file is not UTF-8 text ({err.reason} at byte {err.start})"
+    if isinstance(err, MemoryError):
+        detail = " ".join(str(err).split())
+        return "not enough memory" + (f" ({detail})" if detail else "")
+    if isinstance(err, RuntimeError) and "File-writer" in str(err):
+        # rerun's file sink thread stopped (full or read-only disk) after the recorder was closed
+        return f"Rerun could not write the recording ({' '.join(str(err).split())}); is the disk full?"
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,10 +161,15 @@ def main(argv: list[str] | None = None) -> int:
         print("error: interrupted", file=sys.stderr)
         code = 130
     except Exception as err:
-        if not _is_usage_error(err):
-            raise
-        err.show()  # type: ignore[attr-defined]
-        code = err.exit_code  # type: ignore[attr-defined]
+        if _is_usage_error(err):
+            err.show()  # type: ignore[attr-defined]
+            code = err.exit_code  # type: ignore[attr-defined]
+        else:
+            unexpected = _unexpected_error_message(err)
+            if unexpected is None or _state["debug"]:
+                raise
+            print(f"error: {unexpected}", file=sys.stderr)
+            code = 1
     else:
         code = result if isinstance(result, int) else 0
         if code == 130:  # Typer turns a KeyboardInterrupt inside a command into a silent exit 130

@@ -18,6 +18,7 @@ import yaml
 from numpy.typing import NDArray
 
 from occ_ingest.errors import ConfigError, FormatError, InputError
+from occ_ingest.textio import read_text
 
 IGNORE_LABEL = 255
 EMPTY_LABEL = 0
@@ -108,7 +109,7 @@ def read_label_map_document(name_or_path: str | Path) -> tuple[dict[str, Any], s
         path = Path(name_or_path)
         if not path.is_file():
             raise InputError(f"{path}: label map not found (built-in names: {', '.join(BUILTIN_MAPS)})")
-        text, source, name = path.read_text(), str(path), path.stem
+        text, source, name = read_text(path, "label-map YAML"), str(path), path.stem
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:

@@ -26,6 +26,7 @@ from calib.kitti import KittiCalib, read_calib
 from calib.stu import StuCamera, load_stu_camera
 from occ_ingest import imagecodec
 from occ_ingest.errors import ConfigError, InputError
+from occ_ingest.formats.npy import read_npy
 from occ_ingest.formats.poses import read_poses
 from occ_ingest.formats.scan import read_labels, read_scan
 from occ_ingest.formats.times import read_times
@@ -328,9 +329,7 @@ def _read_voxels(source: ViewSource, index: int) -> dict[str, object]:
     if label_path.is_file():
         out["voxel_labels"] = layout.read_labels(index)
     elif npy is not None and npy.is_file():
-        classes = np.load(npy, allow_pickle=False)
-        if classes.shape != layout.grid.dims:
-            raise InputError(f"{npy}: shape {classes.shape}, expected {layout.grid.dims}")
+        classes = read_npy(npy, shape=layout.grid.dims)
         out["labels_are_classes"] = True
         # The 1_1 target merges ignored and invalid as 255; show them as the invalid entity.
         out["invalid"] = classes == IGNORE_LABEL

@@ -95,6 +95,13 @@ class EvalConfig:
 
         if any(not math.isfinite(r) or r <= 0 for r in self.radii_m):
             raise ConfigError(f"--radius values must be positive metres, got {list(self.radii_m)}")
+        # A larger radius dilates past the whole grid: it only costs time (and memory).
+        max_radius_m = max(SEMANTIC_KITTI_GRID.dims) * SEMANTIC_KITTI_GRID.voxel_size
+        if max(self.radii_m, default=0.0) > max_radius_m:
+            raise ConfigError(
+                f"--radius values must be at most {max_radius_m:g} m (the grid's largest extent), "
+                f"got {list(self.radii_m)}"
+            )
         if list(self.radii_m) != sorted(set(self.radii_m)):
             raise ConfigError(f"--radius values must be distinct and increasing, got {list(self.radii_m)}")
         vox = tuple(radius_to_voxels(r, SEMANTIC_KITTI_GRID.voxel_size) for r in self.radii_m)
@@ -217,12 +224,9 @@ def pair_frames(config: EvalConfig) -> list[FramePair]:
 
 def read_gt_labels(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint8]:
     """Read a ``*_1_1.npy`` completion grid as uint8 (X, Y, Z) class ids (0 empty, 255 ignored)."""
-    try:
-        array = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as err:
-        raise FormatError(f"{path}: not a readable .npy file ({err})") from err
-    if array.shape != grid.dims:
-        raise FormatError(f"{path}: shape {array.shape}, expected {grid.dims}")
+    from occ_ingest.formats.npy import read_npy
+
+    array = read_npy(path, shape=grid.dims)
     if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
         raise FormatError(f"{path}: dtype {array.dtype}, expected float32 class ids")
     labels = array.astype(np.uint8)

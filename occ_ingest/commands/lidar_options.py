@@ -131,7 +131,8 @@ SHARED_OPTIONS = (
         Annotated[
             str,
             typer.Option(
-                help="Label map for labels/*_1_X.npy: occood, stu, semantic-kitti or a YAML path.", rich_help_panel=PANEL_IO
+                help="Label map for labels/*_1_X.npy: occood, stu, semantic-kitti or a YAML path.",
+                rich_help_panel=PANEL_IO,
             ),
         ],
         "occood",
@@ -290,7 +291,9 @@ def convert_with_progress(
     from rich.table import Table
 
     from converters.voxelize import run
+    from occ_ingest import atomic
     from occ_ingest.executors import make_executor
+    from occ_ingest.locking import output_lock
     from occ_ingest.vaa_stu import VaaStuLayout
 
     config, execution = options.config(), options.execution()
@@ -299,14 +302,19 @@ def convert_with_progress(
     executor = make_executor(execution, n_jobs=len(source) // config.stride + 1)
     console = Console(stderr=True)
     started = time.perf_counter()
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        transient=False,
-    ) as bar:
+    with (
+        output_lock(Path(options.out) / name),
+        Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            console=console,
+            transient=False,
+        ) as bar,
+    ):
+        for folder in (Path(options.out) / name, Path(options.out) / "labels" / name):
+            atomic.remove_stale_temporaries(folder)  # left by a killed run (we hold the lock)
         tasks: dict[str, TaskID] = {}
 
         def progress(stage: str, done: int, total: int) -> None:

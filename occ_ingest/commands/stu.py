@@ -44,7 +44,8 @@ def stu(
     Aggregates each output scan with its future scans (kiss-icp or file poses), votes the majority raw
     label per voxel (0 unlabeled, 1 inlier, 2 anomaly), traces .occluded/.invalid from the sensor
     origins, and writes voxels/, labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt, images and
-    manifest.json. Reruns resume; frames already written with the same config are kept.
+    manifest.json. Reruns resume; frames already written with the same config are kept. One run
+    at a time writes OUT/<seq> (a second one is refused while the first holds its lock).
     """
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
