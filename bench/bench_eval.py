@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from converters.predictions import write_prediction
 from occ_ingest import atomic
+from occ_ingest.formats.predictions import write_prediction
 from occ_ingest.formats.voxels import write_voxel_bits
 
 DIMS = (256, 256, 32)

@@ -4,7 +4,8 @@ A calibration that parses can still be nonsense: ``Baseline = inf`` in a ZED .co
 or a ``Tr`` with an entry of 1e30 give all-NaN or black outputs downstream. These checks reject
 such values where a calibration is built (:class:`calib.camera.CameraModel`,
 :class:`calib.kitti.KittiCalib`, :class:`calib.zed.ZedStereo`, :func:`calib.rectify.rectify_stereo`,
-``poses.txt``), with the limits below (documented in the README, "Reliability").
+and ``poses.txt`` through :func:`occ_ingest.formats.poses.check_poses`), with the limits below
+(documented in the README, "Reliability").
 """
 
 from __future__ import annotations
@@ -13,14 +14,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.transforms import check_rotation
-from occ_ingest.errors import CalibrationError, FormatError
+from occ_ingest.errors import CalibrationError
+from occ_ingest.formats.poses import ROTATION_TOL
 
-ROTATION_TOL = 1e-3
-"""Largest |R R^T - I| entry and |det R - 1| of a rotation (float32 round trips stay ~1e-7)."""
 MAX_RIG_TRANSLATION_M = 100.0
 """Largest translation between two sensors of one rig (Tr, stereo extrinsics), metres."""
-MAX_POSE_TRANSLATION_M = 1.0e6
-"""Largest position of a pose in poses.txt, metres (1000 km from the first frame's world)."""
 MAX_FOCAL_PX = 1.0e6
 """Largest focal length, pixels."""
 MAX_DISTORTION = 1.0e4
@@ -48,27 +46,6 @@ def check_rigid(
             f"plausible {max_translation_m:g} m"
         )
     return np.asarray(T, dtype=np.float64)
-
-
-def check_poses(poses: NDArray[np.floating], source: str) -> None:
-    """Raise FormatError unless every pose of (N, 4, 4) ``poses`` is rigid (as :func:`check_rigid`,
-    translations up to :data:`MAX_POSE_TRANSLATION_M`); the error names the first bad line."""
-    P = np.asarray(poses, np.float64)
-    if P.size == 0:
-        return
-    R = P[:, :3, :3]
-    err = np.abs(np.einsum("nij,nkj->nik", R, R) - np.eye(3)).max(axis=(1, 2))
-    det = np.abs(np.linalg.det(R) - 1.0)
-    bad = ~(err <= ROTATION_TOL) | ~(det <= ROTATION_TOL)
-    far = ~(np.linalg.norm(P[:, :3, 3], axis=1) <= MAX_POSE_TRANSLATION_M)
-    if np.any(bad | far):
-        k = int(np.flatnonzero(bad | far)[0])
-        what = (
-            f"rotation is not orthonormal within {ROTATION_TOL:g} (R R^T != I or det != 1)"
-            if bad[k]
-            else f"translation is farther than {MAX_POSE_TRANSLATION_M:g} m"
-        )
-        raise FormatError(f"{source}: pose {k} (line {k + 1}) is not a rigid transform: {what}")
 
 
 def check_intrinsics(

@@ -1,8 +1,8 @@
 """What ``occ-ingest view --pred`` and ``occ-ingest render --pred`` show of a model's prediction:
 scores as ``occ-ingest eval`` reads them, the OccOoD display convention, thresholded errors and
-per-frame metrics. Pure numpy on top of ``converters.predictions`` and ``occ_ingest.metrics``.
+per-frame metrics. Pure numpy on top of ``occ_ingest.formats.predictions`` and ``occ_ingest.metrics``.
 
-Predictions: ``PRED/<seq>/NNNNNN.npz|.npy`` (``converters.predictions``); ground truth:
+Predictions: ``PRED/<seq>/NNNNNN.npz|.npy`` (``occ_ingest.formats.predictions``); ground truth:
 ``labels/<seq>/NNNNNN_1_1.npy`` and ``<seq>/voxels/NNNNNN.invalid`` of the VAA-STU dataset.
 Grids are (X, Y, Z) in the LiDAR frame.
 """
@@ -52,7 +52,7 @@ def find_prediction_inputs(
         InputError: the prediction folder is missing, frames lack a prediction (named) or the
             dataset has no ``labels/<seq>/NNNNNN_1_1.npy`` / ``.invalid`` for them.
     """
-    from converters.predictions import list_prediction_frames
+    from occ_ingest.formats.predictions import list_prediction_frames
 
     folder = Path(pred_root) / seq
     if not folder.is_dir():
@@ -88,7 +88,7 @@ def load_scores(
     Raises:
         FormatError: wrong shape, dtype, NaN (``read_prediction``); InputError: the array is absent.
     """
-    from converters.predictions import read_prediction
+    from occ_ingest.formats.predictions import read_prediction
     from occ_ingest.ood_score import CLASS_SPLITS, anomaly_score_from_logits
 
     pred = read_prediction(path, grid)
@@ -142,8 +142,8 @@ class FrameTruth:
 
 def read_truth(inputs: PredictionInputs, frame: int, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> FrameTruth:
     """Read the ``_1_1.npy`` classes and ``.invalid`` bits of ``frame``."""
-    from occ_ingest.commands.eval import read_gt_labels
     from occ_ingest.formats.voxels import read_voxel_bits
+    from occ_ingest.vaa_stu import read_gt_labels
 
     return FrameTruth(
         read_gt_labels(inputs.gt_labels[frame], grid), read_voxel_bits(inputs.gt_invalid[frame], grid)

@@ -21,7 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest import atomic
-from occ_ingest.errors import OutputExistsError
+from occ_ingest.errors import FormatError, OutputExistsError
+from occ_ingest.formats.npy import read_npy
 from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels, write_voxel_bits, write_voxel_labels
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import LabelMap, downsample_labels, remap_completion
@@ -199,3 +200,14 @@ def labels_dir_of(seq_dir: Path, seq: str) -> Path | None:
         if (root / "labels" / seq).is_dir():
             return root / "labels" / seq
     return None
+
+
+def read_gt_labels(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint8]:
+    """Read a ``*_1_1.npy`` completion grid as uint8 (X, Y, Z) class ids (0 empty, 255 ignored)."""
+    array = read_npy(path, shape=grid.dims)
+    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+        raise FormatError(f"{path}: dtype {array.dtype}, expected float32 class ids")
+    labels = array.astype(np.uint8)
+    if not np.array_equal(labels, array):
+        raise FormatError(f"{path}: values must be whole class ids in 0..255")
+    return labels

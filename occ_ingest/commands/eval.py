@@ -3,7 +3,7 @@
 Ground truth (``occ_ingest.vaa_stu``): ``GT/labels/<seq>/NNNNNN_1_1.npy`` (completion classes,
 255 ignored) and ``GT/<seq>/voxels/NNNNNN.invalid``, or a SemanticKITTI dataset's
 ``GT/sequences/<seq>/voxels/NNNNNN.{label,invalid}`` (raw ids through ``--label-map``).
-Predictions: ``PRED/<seq>/NNNNNN.npz|.npy`` (``converters.predictions``). Metrics:
+Predictions: ``PRED/<seq>/NNNNNN.npz|.npy`` (``occ_ingest.formats.predictions``). Metrics:
 ``occ_ingest.metrics``; definitions in the README.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 import typer
 from numpy.typing import NDArray
 
-from occ_ingest.errors import ConfigError, FormatError, InputError, OutputExistsError
+from occ_ingest.errors import ConfigError, InputError, OutputExistsError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import LabelMap
 from occ_ingest.vaa_stu import VaaStuLayout
@@ -175,7 +175,7 @@ def _gt_frames(layout: VaaStuLayout) -> dict[int, Path]:
 
 def pair_frames(config: EvalConfig) -> list[FramePair]:
     """Match GT frames with prediction files; missing or extra predictions are errors."""
-    from converters.predictions import list_prediction_frames
+    from occ_ingest.formats.predictions import list_prediction_frames
 
     found = VaaStuLayout.sequences(config.gt) if config.gt.is_dir() else []
     if not found and not config.sequences:
@@ -222,25 +222,14 @@ def pair_frames(config: EvalConfig) -> list[FramePair]:
     return pairs
 
 
-def read_gt_labels(path: Path, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> NDArray[np.uint8]:
-    """Read a ``*_1_1.npy`` completion grid as uint8 (X, Y, Z) class ids (0 empty, 255 ignored)."""
-    from occ_ingest.formats.npy import read_npy
-
-    array = read_npy(path, shape=grid.dims)
-    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
-        raise FormatError(f"{path}: dtype {array.dtype}, expected float32 class ids")
-    labels = array.astype(np.uint8)
-    if not np.array_equal(labels, array):
-        raise FormatError(f"{path}: values must be whole class ids in 0..255")
-    return labels
-
-
 def read_gt(
     pair: FramePair, label_map: LabelMap, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID
 ) -> NDArray[np.uint8]:
     """A frame's (X, Y, Z) completion classes: its ``*_1_1.npy``, or its raw ``.label`` voxels
     through the label map's completion remap with ``.invalid`` as 255 (what ``stu`` writes as 1_1)."""
     if pair.labels.suffix == ".npy":
+        from occ_ingest.vaa_stu import read_gt_labels
+
         return read_gt_labels(pair.labels, grid)
     from occ_ingest.formats.voxels import read_voxel_bits, read_voxel_labels
     from occ_ingest.labelmap import remap_completion
@@ -251,7 +240,7 @@ def read_gt(
 
 def evaluate(config: EvalConfig, progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Run the evaluation; returns the metrics dictionary written to ``--json``."""
-    from converters.predictions import read_prediction
+    from occ_ingest.formats.predictions import read_prediction
     from occ_ingest.formats.voxels import read_voxel_bits
     from occ_ingest.labelmap import load_label_map
     from occ_ingest.metrics import (

@@ -7,15 +7,19 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.validate import check_poses
 from occ_ingest import atomic
 from occ_ingest.errors import FormatError
 from occ_ingest.textio import read_text
 
+ROTATION_TOL = 1e-3
+"""Largest |R R^T - I| entry and |det R - 1| of a rotation (float32 round trips stay ~1e-7)."""
+MAX_POSE_TRANSLATION_M = 1.0e6
+"""Largest position of a pose in poses.txt, metres (1000 km from the first frame's world)."""
+
 
 def read_poses(path: Path) -> NDArray[np.float64]:
     """Read poses as float64 (N, 4, 4); the frame convention is the file's (see README). Each must
-    be a rigid transform (:func:`calib.validate.check_poses`)."""
+    be a rigid transform (:func:`check_poses`)."""
     path = Path(path)
     lines = read_text(path, "KITTI poses.txt").splitlines()
     rows = []
@@ -49,3 +53,24 @@ def format_pose_rows(poses: NDArray[np.floating]) -> str:
 def write_poses(path: Path, poses: NDArray[np.floating]) -> None:
     """Write (N, 4, 4) poses as KITTI rows, atomically."""
     atomic.write_text(Path(path), format_pose_rows(poses))
+
+
+def check_poses(poses: NDArray[np.floating], source: str) -> None:
+    """Raise FormatError unless every pose of (N, 4, 4) ``poses`` is rigid (as :func:`check_rigid`,
+    translations up to :data:`MAX_POSE_TRANSLATION_M`); the error names the first bad line."""
+    P = np.asarray(poses, np.float64)
+    if P.size == 0:
+        return
+    R = P[:, :3, :3]
+    err = np.abs(np.einsum("nij,nkj->nik", R, R) - np.eye(3)).max(axis=(1, 2))
+    det = np.abs(np.linalg.det(R) - 1.0)
+    bad = ~(err <= ROTATION_TOL) | ~(det <= ROTATION_TOL)
+    far = ~(np.linalg.norm(P[:, :3, 3], axis=1) <= MAX_POSE_TRANSLATION_M)
+    if np.any(bad | far):
+        k = int(np.flatnonzero(bad | far)[0])
+        what = (
+            f"rotation is not orthonormal within {ROTATION_TOL:g} (R R^T != I or det != 1)"
+            if bad[k]
+            else f"translation is farther than {MAX_POSE_TRANSLATION_M:g} m"
+        )
+        raise FormatError(f"{source}: pose {k} (line {k + 1}) is not a rigid transform: {what}")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import average_precision_score, roc_auc_score
 
-from converters.predictions import write_prediction
+from occ_ingest.formats.predictions import write_prediction
 from tests.eval.helpers import DIMS, network_like_scores, scene, write_gt_frame, write_pred
 
 

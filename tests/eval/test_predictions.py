@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.predictions import list_prediction_frames, read_prediction, write_prediction
 from occ_ingest.errors import FormatError, InputError
+from occ_ingest.formats.predictions import list_prediction_frames, read_prediction, write_prediction
 from occ_ingest.grid import VoxelGridSpec
 
 SMALL = VoxelGridSpec(dims=(8, 6, 4))

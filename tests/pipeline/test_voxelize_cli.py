@@ -139,7 +139,7 @@ def test_extract_round_trip(run_cli: RunCli, root: Path, tmp_path: Path) -> None
 def test_semantic_kitti_api_layout_is_read_by_eval_and_view(
     run_cli: RunCli, root: Path, tmp_path: Path
 ) -> None:
-    from converters.predictions import write_prediction
+    from occ_ingest.formats.predictions import write_prediction
 
     out = tmp_path / "vaa"
     assert run_cli("stu", "--root", root, "--seq", "04", "--out", out, *FAST)[0] == 0

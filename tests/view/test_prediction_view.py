@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.predictions import write_prediction
+from occ_ingest.formats.predictions import write_prediction
 from occ_ingest.prediction_view import threshold_at_tpr
 from tests.view.conftest import build_vaa_stu, read_rrd
 
