@@ -220,9 +220,8 @@ class BagSource:
         """The message object of one serialized message of ``topic``."""
         try:
             return self.reader.deserialize(raw, self._msgtypes[topic])
-        except (ValueError, KeyError, IndexError, AssertionError) as err:
-            detail = " ".join(str(err).split()) or type(err).__name__
-            raise FormatError(f"{self.label}: a {topic} message cannot be decoded ({detail})") from err
+        except _bag_errors() as err:
+            raise FormatError(f"{self.label}: a {topic} message cannot be decoded ({_detail(err)})") from err
 
     def first_message(self, topic: str) -> Any | None:
         """The first message of ``topic`` (None when it has none)."""
