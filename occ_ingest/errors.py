@@ -29,3 +29,7 @@ class OutputExistsError(OccIngestError):
 
 class DependencyError(OccIngestError):
     """A third-party library is missing or failed in an unexpected way."""
+
+
+class WorkerError(OccIngestError):
+    """A worker process died (killed, out of memory) more often than the executor restarts it."""

@@ -18,18 +18,18 @@ import multiprocessing
 import os
 from collections import deque
 from collections.abc import Callable, Generator, Iterable
-from concurrent.futures import Executor as _PoolExecutor
-from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Literal, Protocol, TypeVar
 
-from occ_ingest.errors import ConfigError
+from occ_ingest.errors import ConfigError, WorkerError
 
 J = TypeVar("J")
 R = TypeVar("R")
 ExecutorName = Literal["auto", "inline", "threads", "processes"]
 EXECUTORS: tuple[ExecutorName, ...] = ("auto", "inline", "threads", "processes")
 MAX_AUTO_WORKERS = 8  # each in-flight frame holds its own grids (~50-150 MB)
+MAX_RESTARTS = 3  # pools restarted after a worker died, per map_ordered call
 
 
 class Executor(Protocol):
@@ -78,23 +78,51 @@ class InlineExecutor:
             yield fn(job)
 
 
+Submit = Callable[[J], "Future[R]"]
+
+
 def _ordered_window(
-    pool: _PoolExecutor, submit: Callable[[J], Future[R]], jobs: Iterable[J], workers: int
+    submit: Submit[J, R],
+    jobs: Iterable[J],
+    workers: int,
+    restart: Callable[[], Submit[J, R]] | None = None,
 ) -> Generator[R, None, None]:
-    """Keep ``2 * workers`` jobs submitted; yield their results in submission order."""
-    pending: deque[Future[R]] = deque()
-    todo = iter(jobs)  # consumed lazily: a job is made only when a slot frees
+    """Keep ``2 * workers`` jobs submitted; yield their results in submission order.
+
+    ``restart``: when a worker dies (the pool is broken), a new pool's submit; every job not yet
+    returned is submitted again, in order (jobs are pure: a rerun gives the same result). After
+    :data:`MAX_RESTARTS` restarts the failure is raised."""
+    pending: deque[tuple[J, Future[R]]] = deque()
+    restarts = 0
+
+    def next_result() -> R:
+        nonlocal submit, restarts
+        while True:
+            job, future = pending[0]
+            try:
+                result = future.result()
+            except BrokenExecutor as err:
+                if restart is None or restarts >= MAX_RESTARTS:
+                    raise WorkerError(f"a worker process died while computing a frame ({err})") from err
+                restarts += 1
+                submit = restart()
+                for _ in range(len(pending)):
+                    job, _ = pending.popleft()
+                    pending.append((job, submit(job)))
+                continue
+            pending.popleft()
+            return result
+
     try:
-        for job in todo:
-            pending.append(submit(job))
+        for job in jobs:  # consumed lazily: a job is made only when a slot frees
+            pending.append((job, submit(job)))
             if len(pending) >= 2 * workers:
-                yield pending.popleft().result()
+                yield next_result()
         while pending:
-            yield pending.popleft().result()
+            yield next_result()
     finally:
-        for future in pending:
+        for _, future in pending:
             future.cancel()
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 class ThreadExecutor:
@@ -106,8 +134,11 @@ class ThreadExecutor:
         self.workers = workers
 
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
-        pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="occ-ingest")
-        yield from _ordered_window(pool, lambda job: pool.submit(fn, job), jobs, self.workers)
+        with ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="occ-ingest") as pool:
+            try:
+                yield from _ordered_window(lambda job: pool.submit(fn, job), jobs, self.workers)
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
 
 
 _installed: dict[str, Callable[[object], object]] = {}
@@ -126,27 +157,41 @@ class ProcessExecutor:
     """A pool of ``workers`` spawned processes (``fn`` and the jobs must be picklable).
 
     Spawned rather than forked: the parent may run threads (progress display, numba's OpenMP pool),
-    which a fork would copy in an undefined state.
+    which a fork would copy in an undefined state. A worker that dies (killed, out of memory)
+    breaks the pool: a new one is started and the unfinished jobs are submitted again.
     """
 
     name = "processes"
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
+        self.restarts = 0  # pools started again after a worker died (all runs of this executor)
 
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
-        initializer: Callable[..., None] = _install
-        pool = ProcessPoolExecutor(
-            max_workers=self.workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=initializer,
-            initargs=(fn,),
-        )
+        pools: list[ProcessPoolExecutor] = []
 
-        def submit(job: J) -> Future[R]:
-            return pool.submit(_call_installed, job)  # type: ignore[arg-type]
+        def start() -> Submit[J, R]:
+            if pools:
+                pools[-1].shutdown(wait=False, cancel_futures=True)
+                self.restarts += 1
+            initializer: Callable[..., None] = _install
+            pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=initializer,
+                initargs=(fn,),
+            )
+            pools.append(pool)
+            return lambda job: pool.submit(_call_installed, job)  # type: ignore[arg-type]
 
-        yield from _ordered_window(pool, submit, jobs, self.workers)
+        try:
+            yield from _ordered_window(start(), jobs, self.workers, restart=start)
+        finally:
+            pools[-1].shutdown(wait=True, cancel_futures=True)
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of the running workers (for tests that kill one)."""
+        return [child.pid for child in multiprocessing.active_children() if child.pid is not None]
 
 
 def make_executor(config: ExecutionConfig, n_jobs: int | None = None) -> Executor:

@@ -70,7 +70,7 @@ def test_plan_windows_and_kept_frames(root: Path) -> None:
     source = open_sequence(root, "04")
     jobs = plan(source, VoxelizeConfig(future=2, stride=2), kept={2})
     assert [(j.frame, j.window, j.kept) for j in jobs] == [(0, (0, 1, 2), False), (2, (2, 3), True)]
-    with pytest.raises(ConfigError, match="^frames 5: selects no output frame of 4 scans"):
+    with pytest.raises(ConfigError, match=r"^frames 5: selects no output frame of 4 scans"):
         plan(source, VoxelizeConfig(frames=(5, None)))
 
 

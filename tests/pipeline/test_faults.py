@@ -1,0 +1,38 @@
+"""A worker process killed during a run: the pool is restarted, its frames are computed again, and
+the output is byte-identical to an undisturbed run's; no partial file is left."""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+
+from converters.folder_source import open_sequence
+from converters.voxelize import convert_sequence
+from occ_ingest.executors import InlineExecutor, ProcessExecutor
+from tests.stu.test_resume import CONFIG, N_SCANS, make_sequence, no_temporary_files
+
+
+def test_a_killed_worker_loses_only_its_frame(tmp_path: Path) -> None:
+    make_sequence(tmp_path / "in")
+    source = open_sequence(tmp_path / "in", "5")
+    convert_sequence(source, tmp_path / "calm", CONFIG, InlineExecutor())
+    executor = ProcessExecutor(2)
+    killed: list[int] = []
+
+    def kill_a_worker(stage: str, done: int, total: int) -> None:
+        if stage == "voxelize" and done == 2 and not killed:
+            pids = executor.worker_pids()
+            assert pids, "no worker process to kill"
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(pids[0])
+
+    result = convert_sequence(source, tmp_path / "killed", CONFIG, executor, progress=kill_a_worker)
+    assert killed and executor.restarts == 1 and result.written == N_SCANS
+    calm = sorted(p.relative_to(tmp_path / "calm") for p in (tmp_path / "calm").rglob("*") if p.is_file())
+    for relative in calm:
+        if relative.name != "manifest.json":
+            assert (tmp_path / "killed" / relative).read_bytes() == (
+                tmp_path / "calm" / relative
+            ).read_bytes()
+    no_temporary_files(tmp_path / "killed")
