@@ -10,6 +10,7 @@ import contextlib
 import dataclasses
 import functools
 import inspect
+import re
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -21,9 +22,13 @@ import typer
 from occ_ingest.errors import ConfigError
 
 if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress, TaskID
+
     from converters.voxelize import VoxelizeConfig, VoxelizeResult
     from occ_ingest.executors import ExecutionConfig
     from occ_ingest.scan_source import ScanSource
+    from occ_ingest.viewer import RerunRecorder
 
 PANEL_IO = "Input and output"
 PANEL_AGG = "Aggregation (defaults: the reference release config)"
@@ -279,63 +284,94 @@ def with_voxelize_options(command: Callable[..., int]) -> Callable[..., int]:
     return wrapper
 
 
-def convert_with_progress(
-    source: ScanSource, options: VoxelizeOptions, command: str, seq: str | None = None
-) -> VoxelizeResult:
-    """Voxelize ``source`` into ``options.out`` with a progress display, print the summary table,
-    pose warnings and notes (stderr; the table on stdout)."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
-    from rich.table import Table
+def _progress_bar(console: Console) -> Progress:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from converters.voxelize import run
-    from occ_ingest.executors import make_executor
-    from occ_ingest.vaa_stu import VaaStuLayout
-
-    config, execution = options.config(), options.execution()
-    name = seq or source.name
-    sink = VaaStuLayout.create(options.out, name, config.grid)
-    executor = make_executor(execution, n_jobs=len(source) // config.stride + 1)
-    console = Console(stderr=True)
-    started = time.perf_counter()
-    with Progress(
+    return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
         TimeRemainingColumn(),
         console=console,
         transient=False,
-    ) as bar:
-        tasks: dict[str, TaskID] = {}
+    )
 
-        def progress(stage: str, done: int, total: int) -> None:
-            if stage not in tasks:
-                tasks[stage] = bar.add_task(f"seq {name} {stage}", total=total)
-            bar.update(tasks[stage], completed=done)
 
-        def convert(recorder: Any = None) -> VoxelizeResult:
-            with option_names():  # plan's "frames ... selects no output frame"
-                return run(
-                    source,
-                    sink,
-                    config,
-                    executor,
-                    force=options.force,
-                    progress=progress,
-                    recorder=recorder,
-                    command=command,
-                )
+def _convert(
+    source: ScanSource,
+    options: VoxelizeOptions,
+    command: str,
+    name: str,
+    bar: Progress,
+    overall: TaskID | None = None,
+) -> VoxelizeResult:
+    """One sequence, its stages as lines of ``bar`` (and its frames added to ``overall``)."""
 
-        if options.rerun is None:
-            result = convert()
-        else:
-            from occ_ingest.labelmap import load_label_map
-            from occ_ingest.viewer import RerunRecorder
+    from converters.voxelize import run
+    from occ_ingest.executors import make_executor
+    from occ_ingest.vaa_stu import VaaStuLayout
 
-            with RerunRecorder(
-                options.rerun, load_label_map(options.label_map), force=options.force
-            ) as recorder:
-                result = convert(recorder)
+    config, execution = options.config(), options.execution()
+    sink = VaaStuLayout.create(options.out, name, config.grid)
+    executor = make_executor(execution, n_jobs=len(source) // config.stride + 1)
+    tasks: dict[str, TaskID] = {}
+    frames_done = 0
+
+    def progress(stage: str, done: int, total: int) -> None:
+        nonlocal frames_done
+        if stage not in tasks:
+            tasks[stage] = bar.add_task(f"seq {name} {stage}", total=total)
+        bar.update(tasks[stage], completed=done)
+        if overall is not None and stage == "voxelize":
+            bar.advance(overall, done - frames_done)
+            frames_done = done
+
+    def convert(recorder: RerunRecorder | None = None) -> VoxelizeResult:
+        with option_names():  # plan's "frames ... selects no output frame"
+            return run(
+                source,
+                sink,
+                config,
+                executor,
+                force=options.force,
+                progress=progress,
+                recorder=recorder,
+                command=command,
+            )
+
+    if options.rerun is None:
+        return convert()
+    from occ_ingest.labelmap import load_label_map
+    from occ_ingest.viewer import RerunRecorder
+
+    with RerunRecorder(options.rerun, load_label_map(options.label_map), force=options.force) as recorder:
+        return convert(recorder)
+
+
+def _print_warnings(console: Console, result: VoxelizeResult, prefix: str = "") -> None:
+    for jump in result.pose_jumps:
+        console.print(
+            f"warning: {prefix}implausible pose step at frame {jump.frame}: {jump.distance_m:.2f} m "
+            f"({jump.speed_mps:.1f} m/s)",
+            markup=False,
+        )
+    for note in result.notes:
+        console.print(f"note: {prefix}{note}", markup=False)
+
+
+def convert_with_progress(
+    source: ScanSource, options: VoxelizeOptions, command: str, seq: str | None = None
+) -> VoxelizeResult:
+    """Voxelize ``source`` into ``options.out`` with a progress display, print the summary table,
+    pose warnings and notes (stderr; the table on stdout)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    name = seq or source.name
+    console = Console(stderr=True)
+    started = time.perf_counter()
+    with _progress_bar(console) as bar:
+        result = _convert(source, options, command, name, bar)
     elapsed = time.perf_counter() - started
     table = Table(title=f"{command}: sequence {name} -> {result.out_dir}")
     table.add_column("item")
@@ -348,12 +384,119 @@ def convert_with_progress(
     if result.written:
         table.add_row("seconds per written frame", f"{elapsed / result.written:.2f}")
     Console().print(table)
-    for jump in result.pose_jumps:
-        console.print(
-            f"warning: implausible pose step at frame {jump.frame}: {jump.distance_m:.2f} m "
-            f"({jump.speed_mps:.1f} m/s)",
-            markup=False,
-        )
-    for note in result.notes:
-        console.print(f"note: {note}", markup=False)
+    _print_warnings(console, result)
     return result
+
+
+def parse_sequences(text: str, available: Callable[[], list[str]]) -> list[str] | None:
+    """The sequences of ``--seq``: None for one name (the single-sequence run); ``all`` (every
+    sequence ``available`` lists), or names and numeric ranges: ``125,144-148`` (a range keeps
+    the width of its first end: ``00-02`` is 00, 01, 02)."""
+    text = text.strip()
+    if text == "all":
+        return available()
+    if "," not in text and not re.fullmatch(r"\d+-\d+", text):
+        return None
+    names: list[str] = []
+    for item in (part.strip() for part in text.split(",")):
+        if match := re.fullmatch(r"(\d+)-(\d+)", item):
+            first, last = match.groups()
+            if int(last) < int(first):
+                raise ConfigError(f"--seq {text!r}: range {item} ends before it starts")
+            width = len(first) if first.startswith("0") else 0
+            names += [f"{n:0{width}d}" for n in range(int(first), int(last) + 1)]
+        elif item:
+            names.append(item)
+    if not names:
+        raise ConfigError(f"--seq {text!r}: no sequence named")
+    return list(dict.fromkeys(names))
+
+
+@dataclass
+class SequenceOutcome:
+    """One sequence of a multi-sequence run: its result, or the error line it failed with."""
+
+    seq: str
+    result: VoxelizeResult | None = None
+    error: str | None = None
+    seconds: float = 0.0
+
+
+def convert_sequences(
+    names: list[str], open_one: Callable[[str], ScanSource], options: VoxelizeOptions, command: str
+) -> int:
+    """Voxelize several sequences, one after the other (each with every worker), in one progress
+    display. A sequence with bad input fails alone: its error line is printed and the others are
+    converted. Prints a summary table and writes ``OUT/run_summary.json``; returns the exit code
+    (1 when any sequence failed)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from occ_ingest.errors import OccIngestError
+    from occ_ingest.manifest import write_manifest
+
+    if not names:
+        raise ConfigError("--seq all: no sequences found")
+    if options.rerun is not None:
+        raise ConfigError("--rerun logs one sequence; choose one with --seq")
+    config = options.config()
+    options.execution()
+    console = Console(stderr=True, soft_wrap=True)  # an error line stays one line
+    outcomes = {name: SequenceOutcome(name) for name in names}
+    sources: dict[str, ScanSource] = {}
+    for name in names:  # all opened (validated) first: the display knows the total of frames
+        try:
+            sources[name] = open_one(name)
+        except OccIngestError as err:
+            outcomes[name].error = " ".join(str(err).split())
+            console.print(f"error: sequence {name}: {outcomes[name].error}", markup=False, highlight=False)
+    from converters.voxelize import output_frames
+
+    total = sum(len(output_frames(len(s), config.stride, config.frames)) for s in sources.values())
+    with _progress_bar(console) as bar:
+        overall = bar.add_task(f"{len(names)} sequences: frames", total=total)
+        for name, source in sources.items():
+            started = time.perf_counter()
+            try:
+                outcomes[name].result = _convert(source, options, command, name, bar, overall)
+            except OccIngestError as err:
+                outcomes[name].error = " ".join(str(err).split())
+                console.print(
+                    f"error: sequence {name}: {outcomes[name].error}", markup=False, highlight=False
+                )
+            outcomes[name].seconds = time.perf_counter() - started
+    table = Table(title=f"{command}: {len(names)} sequences -> {options.out}")
+    for column in ("sequence", "written", "kept", "skipped", "anomaly voxels", "s/frame", "status"):
+        table.add_column(column, justify="left" if column in ("sequence", "status") else "right")
+    for outcome in outcomes.values():
+        r = outcome.result
+        if r is None:
+            table.add_row(outcome.seq, "", "", "", "", "", "failed")
+            continue
+        per_frame = f"{outcome.seconds / r.written:.2f}" if r.written else ""
+        anomaly = str(sum(f.anomaly for f in r.frames))
+        row = (str(r.written), str(r.reused), str(len(r.skipped_unlabelled)), anomaly, per_frame, "ok")
+        table.add_row(outcome.seq, *row)
+        _print_warnings(console, r, prefix=f"sequence {outcome.seq}: ")
+    Console().print(table)
+    failed = [o.seq for o in outcomes.values() if o.error is not None]
+    write_manifest(
+        Path(options.out) / "run_summary.json",
+        command=command,
+        config=config,
+        inputs={"sequences": names},
+        failed=failed,
+        sequences=[
+            {
+                "sequence": o.seq,
+                "status": "failed" if o.error is not None else "ok",
+                "error": o.error,
+                "written": o.result.written if o.result else 0,
+                "kept": o.result.reused if o.result else 0,
+                "skipped_unlabelled": len(o.result.skipped_unlabelled) if o.result else 0,
+                "seconds": round(o.seconds, 3),
+            }
+            for o in outcomes.values()
+        ],
+    )
+    return 1 if failed else 0

@@ -26,7 +26,7 @@ SeqOption = Annotated[
     typer.Option(
         "--seq",
         help="Sequence to read in a dataset folder, and the output sequence name (default: the "
-        "source's own name).",
+        "source's own name); several: all, or names and ranges (125,144-148).",
         rich_help_panel=PANEL_SOURCE,
     ),
 ]

@@ -10,16 +10,24 @@ import typer
 from occ_ingest.commands.lidar_options import (
     PANEL_IO,
     VoxelizeOptions,
+    convert_sequences,
     convert_with_progress,
+    parse_sequences,
     with_voxelize_options,
 )
+from occ_ingest.errors import ConfigError
 
 
 @with_voxelize_options
 def stu(
     options: VoxelizeOptions,
     seq: Annotated[
-        str, typer.Option("--seq", help="Sequence folder name (e.g. 1, 125, 00).", rich_help_panel=PANEL_IO)
+        str,
+        typer.Option(
+            "--seq",
+            help="Sequence folder name (e.g. 1, 125, 00); several: all, or names and ranges (125,144-148).",
+            rich_help_panel=PANEL_IO,
+        ),
     ] = "1",
     root: Annotated[
         Path | None,
@@ -44,15 +52,25 @@ def stu(
     Aggregates each output scan with its future scans (kiss-icp or file poses), votes the majority raw
     label per voxel (0 unlabeled, 1 inlier, 2 anomaly), traces .occluded/.invalid from the sensor
     origins, and writes voxels/, labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt, images and
-    manifest.json. Reruns resume; frames already written with the same config are kept.
+    manifest.json. Reruns resume; frames already written with the same config are kept. Several
+    sequences (--seq all, --seq 125,144-148) are converted one after the other; one with bad input
+    fails alone (exit 1 at the end); OUT/run_summary.json records them all.
     """
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from converters.folder_source import open_sequence
+    from converters.folder_source import find_sequences, open_sequence
 
     console = Console(stderr=True)
     options.config(), options.execution()  # bad options fail before the sample is simulated
+    names = parse_sequences(seq, lambda: list(find_sequences(root)) if root is not None else [])
+    if names is not None:
+        if root is None:
+            raise ConfigError(f"--seq {seq}: several sequences need --root (or $STU_ROOT)")
+        dataset = root
+        return convert_sequences(
+            names, lambda name: open_sequence(dataset, name, camera_config), options, "occ-ingest stu"
+        )
     if root is None:
         from occ_ingest.simulation import default_cache_dir, ensure_sample, sample_is_ready
 

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import typer
 
-from occ_ingest.commands.lidar_options import VoxelizeOptions, convert_with_progress, with_voxelize_options
+from converters.folder_source import find_sequences
+from occ_ingest.commands.lidar_options import (
+    VoxelizeOptions,
+    convert_sequences,
+    convert_with_progress,
+    parse_sequences,
+    with_voxelize_options,
+)
 from occ_ingest.commands.source_options import (
     LabelsOption,
     MetaOption,
@@ -33,9 +40,18 @@ def voxelize(
     votes the majority raw label per voxel, traces .occluded/.invalid from the sensor origins and
     writes OUT/<seq>/voxels, OUT/labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt and
     manifest.json. Reruns resume; --jobs / --executor choose where frames are computed (the bytes
-    written do not depend on it).
+    written do not depend on it). --seq all or --seq 125,144-148 converts several sequences of a
+    dataset folder; one with bad input fails alone (exit 1 at the end).
     """
     options.config(), options.execution()  # bad options fail before the source is read
+    names = None if seq is None else parse_sequences(seq, lambda: list(find_sequences(source)))
+    if names is not None:
+        return convert_sequences(
+            names,
+            lambda name: open_cli_source(source, name, source_name, topic, meta, labels),
+            options,
+            "occ-ingest voxelize",
+        )
     opened = open_cli_source(source, seq, source_name, topic, meta, labels)
     convert_with_progress(opened, options, "occ-ingest voxelize", seq=seq)
     return 0
