@@ -630,8 +630,8 @@ def convert_sequence(
     recorder: RerunRecorder | None = None,
 ) -> VoxelizeResult:
     """:func:`run` into ``out_root/<source.name>`` and ``out_root/labels/<source.name>``
-    (``executor`` None: the default of ``occ_ingest.executors.make_executor``)."""
-    from occ_ingest.executors import ExecutionConfig, make_executor
+    (``executor`` None: the default of ``occ_ingest.execution.make_executor``)."""
+    from occ_ingest.execution import ExecutionConfig, make_executor
 
     if executor is None:
         executor = make_executor(

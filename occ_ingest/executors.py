@@ -19,15 +19,12 @@ import os
 from collections import deque
 from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import dataclass
-from typing import Literal, Protocol, TypeVar
+from typing import Protocol, TypeVar
 
-from occ_ingest.errors import ConfigError, WorkerError
+from occ_ingest.errors import WorkerError
 
 J = TypeVar("J")
 R = TypeVar("R")
-ExecutorName = Literal["auto", "inline", "threads", "processes"]
-EXECUTORS: tuple[ExecutorName, ...] = ("auto", "inline", "threads", "processes")
 MAX_AUTO_WORKERS = 8  # each in-flight frame holds its own grids (~50-150 MB)
 MAX_RESTARTS = 3  # pools restarted after a worker died, per map_ordered call
 
@@ -36,7 +33,11 @@ class Executor(Protocol):
     """Runs ``fn`` over ``jobs`` and yields ``fn(job)`` in the order of ``jobs``."""
 
     name: str
-    workers: int
+
+    @property
+    def workers(self) -> int:
+        """Jobs computed at once (twice as many are in flight)."""
+        ...
 
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]: ...
 
@@ -44,27 +45,6 @@ class Executor(Protocol):
 def available_cores() -> int:
     """CPU cores this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
-@dataclass(frozen=True)
-class ExecutionConfig:
-    """How the frames of a run are computed (not part of any output's config digest: the bytes
-    written do not depend on it).
-
-    Attributes:
-        executor: ``inline``, ``threads``, ``processes``, or ``auto`` (threads when more than one
-            worker, else inline).
-        jobs: workers; None = one per core (at most 8 for ``auto``/``threads``).
-    """
-
-    executor: ExecutorName = "auto"
-    jobs: int | None = None
-
-    def __post_init__(self) -> None:
-        if self.executor not in EXECUTORS:
-            raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
-        if self.jobs is not None and self.jobs < 1:
-            raise ConfigError(f"jobs must be >= 1, got {self.jobs}")
 
 
 class InlineExecutor:
@@ -192,19 +172,3 @@ class ProcessExecutor:
     def worker_pids(self) -> list[int]:
         """Process ids of the running workers (for tests that kill one)."""
         return [child.pid for child in multiprocessing.active_children() if child.pid is not None]
-
-
-def make_executor(config: ExecutionConfig, n_jobs: int | None = None) -> Executor:
-    """The executor of ``config`` (``n_jobs``: how many jobs there are, to not start idle workers)."""
-    if config.executor == "inline":
-        return InlineExecutor()
-    workers = config.jobs or available_cores()
-    if config.executor == "auto" and config.jobs is None:
-        workers = min(workers, MAX_AUTO_WORKERS)
-    if n_jobs is not None:
-        workers = max(1, min(workers, n_jobs))
-    if config.executor == "processes":
-        return ProcessExecutor(workers)
-    if config.executor == "auto" and workers == 1:
-        return InlineExecutor()
-    return ThreadExecutor(workers)

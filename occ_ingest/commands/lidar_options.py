@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from rich.progress import Progress, TaskID
 
     from converters.voxelize import VoxelizeConfig, VoxelizeResult
-    from occ_ingest.executors import ExecutionConfig
+    from occ_ingest.execution import ExecutionConfig
     from occ_ingest.scan_source import ScanSource
     from occ_ingest.viewer import RerunRecorder
 
@@ -180,11 +180,22 @@ SHARED_OPTIONS = (
             str,
             typer.Option(
                 help="Where frames are computed: auto (threads, or inline for one job), inline, threads, "
-                "processes.",
+                'processes, ray (pip install "occ-ingest[ray]").',
                 rich_help_panel=PANEL_RUN,
             ),
         ],
         "auto",
+    ),
+    _option(
+        "address",
+        Annotated[
+            str | None,
+            typer.Option(
+                help="--executor ray: the cluster (auto, or ray://HEAD:10001); default: a local Ray.",
+                rich_help_panel=PANEL_RUN,
+            ),
+        ],
+        None,
     ),
     _option(
         "force",
@@ -214,6 +225,7 @@ class VoxelizeOptions:
     rerun: Path | None
     jobs: int | None
     executor: str
+    address: str | None
     force: bool
 
     def config(self) -> VoxelizeConfig:
@@ -242,10 +254,10 @@ class VoxelizeOptions:
 
     def execution(self) -> ExecutionConfig:
         """Where frames are computed (validated)."""
-        from occ_ingest.executors import ExecutionConfig
+        from occ_ingest.execution import ExecutionConfig
 
         with option_names():
-            return ExecutionConfig(executor=self.executor, jobs=self.jobs)  # type: ignore[arg-type]
+            return ExecutionConfig(executor=self.executor, jobs=self.jobs, address=self.address)  # type: ignore[arg-type]
 
 
 @contextlib.contextmanager
@@ -258,7 +270,7 @@ def option_names() -> Iterator[None]:
         yield
     except ConfigError as err:
         field, _, rest = str(err).partition(" ")
-        if field in {f.name for f in dataclasses.fields(VoxelizeConfig)} | {"executor", "jobs"}:
+        if field in {f.name for f in dataclasses.fields(VoxelizeConfig)} | {"executor", "jobs", "address"}:
             raise ConfigError(f"--{field.replace('_', '-')} {rest}") from err
         raise
 
@@ -308,7 +320,7 @@ def _convert(
     """One sequence, its stages as lines of ``bar`` (and its frames added to ``overall``)."""
 
     from converters.voxelize import run
-    from occ_ingest.executors import make_executor
+    from occ_ingest.execution import make_executor
     from occ_ingest.vaa_stu import VaaStuLayout
 
     config, execution = options.config(), options.execution()

@@ -5,17 +5,13 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
-from occ_ingest.errors import ConfigError, InputError
-from occ_ingest.executors import (
-    ExecutionConfig,
-    InlineExecutor,
-    ProcessExecutor,
-    ThreadExecutor,
-    make_executor,
-)
+from occ_ingest.errors import ConfigError, DependencyError, InputError
+from occ_ingest.execution import ExecutionConfig, make_executor
+from occ_ingest.executors import InlineExecutor, ProcessExecutor, ThreadExecutor
 
 
 def slow_square(job: int) -> int:
@@ -86,3 +82,20 @@ def test_stereo_jobs_and_the_deprecated_workers_option() -> None:
     assert stereo_workers(2, 0) == 2  # --jobs wins
     with pytest.raises(ConfigError, match="--jobs must be >= 1"):
         stereo_workers(0, None)
+
+
+def test_ray_without_the_extra_is_one_error_line(
+    run_cli,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,  # type: ignore[no-untyped-def]
+) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    (tmp_path / "in" / "00" / "velodyne").mkdir(parents=True)
+    (tmp_path / "in" / "00" / "velodyne" / "000000.bin").write_bytes(bytes(16 * 200))
+    code, _, err = run_cli("voxelize", tmp_path / "in" / "00", "--out", tmp_path / "o", "--executor", "ray")
+    assert code == 1
+    assert err.strip() == 'error: the ray executor needs Ray: pip install "occ-ingest[ray]"'
+    with pytest.raises(DependencyError, match=r"occ-ingest\[ray\]"):
+        make_executor(ExecutionConfig(executor="ray"))

@@ -96,7 +96,7 @@ def test_voxelize_writes_what_stu_writes_with_any_executor(
 
 def test_voxelize_bad_options_fail_with_one_line(run_cli: RunCli, root: Path, tmp_path: Path) -> None:
     for args, message in [
-        (("--executor", "cluster"), "error: --executor must be one of auto, inline, threads, processes"),
+        (("--executor", "cluster"), "error: --executor must be one of auto, inline, threads, processes, ray"),
         (("--jobs", "0"), "error: --jobs must be >= 1, got 0"),
         (("--source", "lidar9000"), "error: unknown source 'lidar9000' (known: folder)"),
     ]:
