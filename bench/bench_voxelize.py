@@ -36,17 +36,21 @@ def simulate(data: Path, scans: int) -> None:
     )
 
 
-def convert(code: Path, data: Path, out: Path, args: list[str]) -> tuple[float, int, float]:
-    """(wall seconds, frames written, peak RSS MB) of one ``stu`` run with the code in ``code``."""
+def convert(code: Path, data: Path, out: Path, args: list[str]) -> tuple[float, int, float, float]:
+    """(wall seconds, frames written, peak RSS MB of the largest process, CPU seconds of the
+    process tree) of one ``stu`` run with the code in ``code``."""
     command = [sys.executable, "-m", "occ_ingest", "stu", "--root", str(data), "--seq", "bench"]
     command += ["--poses", "file", "--out", str(out), *args]
+    before = os.times()
     started = time.perf_counter()
     wrapped = ["/usr/bin/time", "-f", "%M", *command] if Path("/usr/bin/time").exists() else command
     proc = subprocess.run(wrapped, cwd=code, capture_output=True, text=True, check=True)
     wall = time.perf_counter() - started
+    after = os.times()
+    cpu = (after.children_user - before.children_user) + (after.children_system - before.children_system)
     peak_mb = float(proc.stderr.strip().splitlines()[-1]) / 1024 if wrapped is not command else float("nan")
     manifest = json.loads((out / "bench" / "manifest.json").read_text())
-    return wall, len(manifest["frames"]), peak_mb
+    return wall, len(manifest["frames"]), peak_mb, cpu
 
 
 def same_outputs(a: Path, b: Path) -> bool:
@@ -79,7 +83,7 @@ def main() -> None:
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores", flush=True)
     for code, extra in {c: e for c, e in variants.values()}.items():  # compile numba's caches
         convert(code, data, work / "warm-up", [*extra, "--frames", "0:1", "--force"])
-    runs: dict[str, list[tuple[float, int, float]]] = {name: [] for name in variants}
+    runs: dict[str, list[tuple[float, int, float, float]]] = {name: [] for name in variants}
     outputs: dict[str, Path] = {}
     for run in range(args.repeat):
         order = list(variants)
@@ -96,11 +100,13 @@ def main() -> None:
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     reference = next(iter(outputs.values()))
     for name, results in runs.items():
-        per_frame = [wall / frames for wall, frames, _ in results]
+        per_frame = [r[0] / r[1] for r in results]
+        cpu_per_frame = [r[3] / r[1] for r in results]
         identical = same_outputs(reference, outputs[name])
         print(
             f"{name}: median {statistics.median(per_frame):.2f} s/frame over {results[0][1]} frames "
-            f"(runs: {', '.join(f'{p:.2f}' for p in per_frame)}), peak RSS "
+            f"(runs: {', '.join(f'{p:.2f}' for p in per_frame)}), CPU "
+            f"{statistics.median(cpu_per_frame):.2f} s/frame (runs: {', '.join(f'{c:.2f}' for c in cpu_per_frame)}), peak RSS "
             f"{max(r[2] for r in results):.0f} MB, outputs identical to {next(iter(outputs))}: {identical}"
         )
     shutil.rmtree(work, ignore_errors=True)
