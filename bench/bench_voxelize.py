@@ -106,7 +106,8 @@ def main() -> None:
         print(
             f"{name}: median {statistics.median(per_frame):.2f} s/frame over {results[0][1]} frames "
             f"(runs: {', '.join(f'{p:.2f}' for p in per_frame)}), CPU "
-            f"{statistics.median(cpu_per_frame):.2f} s/frame (runs: {', '.join(f'{c:.2f}' for c in cpu_per_frame)}), peak RSS "
+            f"{statistics.median(cpu_per_frame):.2f} s/frame "
+            f"(runs: {', '.join(f'{c:.2f}' for c in cpu_per_frame)}), peak RSS "
             f"{max(r[2] for r in results):.0f} MB, outputs identical to {next(iter(outputs))}: {identical}"
         )
     shutil.rmtree(work, ignore_errors=True)
