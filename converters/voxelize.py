@@ -633,9 +633,9 @@ def convert_sequence(
     (``executor`` None: the default of ``occ_ingest.execution.make_executor``)."""
     from occ_ingest.execution import ExecutionConfig, make_executor
 
-    if executor is None:
-        executor = make_executor(
-            ExecutionConfig(), n_jobs=len(output_frames(len(source), config.stride, config.frames))
-        )
     sink = VaaStuLayout.create(out_root, source.name, config.grid)
-    return run(source, sink, config, executor, force=force, progress=progress, recorder=recorder)
+    if executor is not None:
+        return run(source, sink, config, executor, force=force, progress=progress, recorder=recorder)
+    n_frames = len(output_frames(len(source), config.stride, config.frames))
+    with contextlib.closing(make_executor(ExecutionConfig(), n_jobs=n_frames)) as default:
+        return run(source, sink, config, default, force=force, progress=progress, recorder=recorder)

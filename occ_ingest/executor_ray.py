@@ -86,3 +86,6 @@ class RayExecutor:
             if isinstance(cause, Exception):
                 raise cause from None
             raise
+
+    def close(self) -> None:
+        """Nothing to release: Ray stays up for later runs (``ray.shutdown()`` stops a local one)."""

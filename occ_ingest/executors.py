@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import uuid
 from collections import deque
 from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, ThreadPoolExecutor
@@ -41,6 +42,10 @@ class Executor(Protocol):
 
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]: ...
 
+    def close(self) -> None:
+        """Release the workers (an executor serves several runs until closed)."""
+        ...
+
 
 def available_cores() -> int:
     """CPU cores this process may run on."""
@@ -56,6 +61,9 @@ class InlineExecutor:
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
         for job in jobs:
             yield fn(job)
+
+    def close(self) -> None:
+        """Nothing to release."""
 
 
 Submit = Callable[[J], "Future[R]"]
@@ -120,55 +128,68 @@ class ThreadExecutor:
             finally:
                 pool.shutdown(wait=True, cancel_futures=True)
 
-
-_installed: dict[str, Callable[[object], object]] = {}
-
-
-def _install(fn: Callable[[object], object]) -> None:
-    """Worker initializer: keep the (unpickled once) job function for this process."""
-    _installed["fn"] = fn
+    def close(self) -> None:
+        """Nothing to release (a pool lives for one run)."""
 
 
-def _call_installed(job: object) -> object:
-    return _installed["fn"](job)
+_current: dict[str, Callable[[object], object]] = {}  # in a worker: the frame function of the run
+
+
+def _call(key: str, fn: Callable[[object], object], job: object) -> object:
+    """Run ``job`` with the run's function: the first one this worker received for ``key`` (it
+    keeps its state, a window of read scans, from job to job; an earlier run's is dropped)."""
+    if key not in _current:
+        _current.clear()
+        _current[key] = fn
+    return _current[key](job)
 
 
 class ProcessExecutor:
-    """A pool of ``workers`` spawned processes (``fn`` and the jobs must be picklable).
+    """A pool of ``workers`` spawned processes (``fn`` and the jobs must be picklable), started on
+    first use and kept for every later run (sequence) until :meth:`close`.
 
     Spawned rather than forked: the parent may run threads (progress display, numba's OpenMP pool),
-    which a fork would copy in an undefined state. A worker that dies (killed, out of memory)
-    breaks the pool: a new one is started and the unfinished jobs are submitted again.
+    which a fork would copy in an undefined state. ``fn`` travels with each job (a frame function is
+    paths, poses and the config: small next to the grids that come back); a worker keeps the first
+    copy of each run. A worker that dies (killed, out of memory) breaks the pool: a new one is
+    started and the unfinished jobs are submitted again.
     """
 
     name = "processes"
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self.restarts = 0  # pools started again after a worker died (all runs of this executor)
+        self.restarts = 0  # pools started again after a worker died
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
 
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
-        pools: list[ProcessPoolExecutor] = []
+        key = uuid.uuid4().hex
+        if self._pool is None:
+            self._pool = self._new_pool()
 
-        def start() -> Submit[J, R]:
-            if pools:
-                pools[-1].shutdown(wait=False, cancel_futures=True)
-                self.restarts += 1
-            initializer: Callable[..., None] = _install
-            pool = ProcessPoolExecutor(
-                max_workers=self.workers,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=initializer,
-                initargs=(fn,),
-            )
-            pools.append(pool)
-            return lambda job: pool.submit(_call_installed, job)  # type: ignore[arg-type]
+        def submit_to(pool: ProcessPoolExecutor) -> Submit[J, R]:
+            return lambda job: pool.submit(_call, key, fn, job)  # type: ignore[arg-type]
 
-        try:
-            yield from _ordered_window(start(), jobs, self.workers, restart=start)
-        finally:
-            pools[-1].shutdown(wait=True, cancel_futures=True)
+        def restart() -> Submit[J, R]:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = self._new_pool()
+            self.restarts += 1
+            return submit_to(self._pool)
+
+        yield from _ordered_window(submit_to(self._pool), jobs, self.workers, restart=restart)
+
+    def close(self) -> None:
+        """Stop the worker processes."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
     def worker_pids(self) -> list[int]:
-        """Process ids of the running workers (for tests that kill one)."""
-        return [child.pid for child in multiprocessing.active_children() if child.pid is not None]
+        """Process ids of this pool's workers (for tests that kill one)."""
+        # concurrent.futures keeps them in ``_processes`` (pid -> Process) since Python 3.3.
+        processes: dict[int, object] = getattr(self._pool, "_processes", None) or {}
+        return list(processes)

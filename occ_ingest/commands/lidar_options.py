@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 
     from converters.voxelize import VoxelizeConfig, VoxelizeResult
     from occ_ingest.execution import ExecutionConfig
+    from occ_ingest.executors import Executor
     from occ_ingest.scan_source import ScanSource
     from occ_ingest.viewer import RerunRecorder
 
@@ -315,17 +316,15 @@ def _convert(
     command: str,
     name: str,
     bar: Progress,
+    executor: Executor,
     overall: TaskID | None = None,
 ) -> VoxelizeResult:
     """One sequence, its stages as lines of ``bar`` (and its frames added to ``overall``)."""
-
     from converters.voxelize import run
-    from occ_ingest.execution import make_executor
     from occ_ingest.vaa_stu import VaaStuLayout
 
-    config, execution = options.config(), options.execution()
+    config = options.config()
     sink = VaaStuLayout.create(options.out, name, config.grid)
-    executor = make_executor(execution, n_jobs=len(source) // config.stride + 1)
     tasks: dict[str, TaskID] = {}
     frames_done = 0
 
@@ -379,11 +378,15 @@ def convert_with_progress(
     from rich.console import Console
     from rich.table import Table
 
+    from occ_ingest.execution import make_executor
+
     name = seq or source.name
     console = Console(stderr=True)
     started = time.perf_counter()
-    with _progress_bar(console) as bar:
-        result = _convert(source, options, command, name, bar)
+    config = options.config()
+    executor = make_executor(options.execution(), n_jobs=len(source) // config.stride + 1)
+    with _progress_bar(console) as bar, contextlib.closing(executor):
+        result = _convert(source, options, command, name, bar, executor)
     elapsed = time.perf_counter() - started
     table = Table(title=f"{command}: sequence {name} -> {result.out_dir}")
     table.add_column("item")
@@ -445,6 +448,7 @@ def convert_sequences(
     from rich.table import Table
 
     from occ_ingest.errors import OccIngestError
+    from occ_ingest.execution import make_executor
     from occ_ingest.manifest import write_manifest
 
     if not names:
@@ -465,12 +469,14 @@ def convert_sequences(
     from converters.voxelize import output_frames
 
     total = sum(len(output_frames(len(s), config.stride, config.frames)) for s in sources.values())
-    with _progress_bar(console) as bar:
+    # One executor for the run: a process pool or Ray starts once, not per sequence.
+    executor = make_executor(options.execution(), n_jobs=total)
+    with _progress_bar(console) as bar, contextlib.closing(executor):
         overall = bar.add_task(f"{len(names)} sequences: frames", total=total)
         for name, source in sources.items():
             started = time.perf_counter()
             try:
-                outcomes[name].result = _convert(source, options, command, name, bar, overall)
+                outcomes[name].result = _convert(source, options, command, name, bar, executor, overall)
             except OccIngestError as err:
                 outcomes[name].error = " ".join(str(err).split())
                 console.print(
