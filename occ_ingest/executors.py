@@ -16,55 +16,40 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import uuid
 from collections import deque
 from collections.abc import Callable, Generator, Iterable
-from concurrent.futures import Executor as _PoolExecutor
-from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import dataclass
-from typing import Literal, Protocol, TypeVar
+from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from typing import Protocol, TypeVar
 
-from occ_ingest.errors import ConfigError
+from occ_ingest.errors import WorkerError
 
 J = TypeVar("J")
 R = TypeVar("R")
-ExecutorName = Literal["auto", "inline", "threads", "processes"]
-EXECUTORS: tuple[ExecutorName, ...] = ("auto", "inline", "threads", "processes")
 MAX_AUTO_WORKERS = 8  # each in-flight frame holds its own grids (~50-150 MB)
+MAX_RESTARTS = 3  # pools restarted after a worker died, per map_ordered call
 
 
 class Executor(Protocol):
     """Runs ``fn`` over ``jobs`` and yields ``fn(job)`` in the order of ``jobs``."""
 
     name: str
-    workers: int
+
+    @property
+    def workers(self) -> int:
+        """Jobs computed at once (twice as many are in flight)."""
+        ...
 
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]: ...
+
+    def close(self) -> None:
+        """Release the workers (an executor serves several runs until closed)."""
+        ...
 
 
 def available_cores() -> int:
     """CPU cores this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
-@dataclass(frozen=True)
-class ExecutionConfig:
-    """How the frames of a run are computed (not part of any output's config digest: the bytes
-    written do not depend on it).
-
-    Attributes:
-        executor: ``inline``, ``threads``, ``processes``, or ``auto`` (threads when more than one
-            worker, else inline).
-        jobs: workers; None = one per core (at most 8 for ``auto``/``threads``).
-    """
-
-    executor: ExecutorName = "auto"
-    jobs: int | None = None
-
-    def __post_init__(self) -> None:
-        if self.executor not in EXECUTORS:
-            raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
-        if self.jobs is not None and self.jobs < 1:
-            raise ConfigError(f"jobs must be >= 1, got {self.jobs}")
 
 
 class InlineExecutor:
@@ -77,24 +62,55 @@ class InlineExecutor:
         for job in jobs:
             yield fn(job)
 
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+Submit = Callable[[J], "Future[R]"]
+
 
 def _ordered_window(
-    pool: _PoolExecutor, submit: Callable[[J], Future[R]], jobs: Iterable[J], workers: int
+    submit: Submit[J, R],
+    jobs: Iterable[J],
+    workers: int,
+    restart: Callable[[], Submit[J, R]] | None = None,
 ) -> Generator[R, None, None]:
-    """Keep ``2 * workers`` jobs submitted; yield their results in submission order."""
-    pending: deque[Future[R]] = deque()
-    todo = iter(jobs)  # consumed lazily: a job is made only when a slot frees
+    """Keep ``2 * workers`` jobs submitted; yield their results in submission order.
+
+    ``restart``: when a worker dies (the pool is broken), a new pool's submit; every job not yet
+    returned is submitted again, in order (jobs are pure: a rerun gives the same result). After
+    :data:`MAX_RESTARTS` restarts the failure is raised."""
+    pending: deque[tuple[J, Future[R]]] = deque()
+    restarts = 0
+
+    def next_result() -> R:
+        nonlocal submit, restarts
+        while True:
+            job, future = pending[0]
+            try:
+                result = future.result()
+            except BrokenExecutor as err:
+                if restart is None or restarts >= MAX_RESTARTS:
+                    raise WorkerError(f"a worker process died while computing a frame ({err})") from err
+                restarts += 1
+                submit = restart()
+                for _ in range(len(pending)):
+                    job, _ = pending.popleft()
+                    pending.append((job, submit(job)))
+                continue
+            pending.popleft()
+            return result
+
     try:
-        for job in todo:
-            pending.append(submit(job))
+        for job in jobs:  # consumed lazily: a job is made only when a slot frees
+            pending.append((job, submit(job)))
             if len(pending) >= 2 * workers:
-                yield pending.popleft().result()
+                yield next_result()
         while pending:
-            yield pending.popleft().result()
+            yield next_result()
     finally:
-        for future in pending:
+        for _, future in pending:
             future.cancel()
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 class ThreadExecutor:
@@ -106,60 +122,74 @@ class ThreadExecutor:
         self.workers = workers
 
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
-        pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="occ-ingest")
-        yield from _ordered_window(pool, lambda job: pool.submit(fn, job), jobs, self.workers)
+        with ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="occ-ingest") as pool:
+            try:
+                yield from _ordered_window(lambda job: pool.submit(fn, job), jobs, self.workers)
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+
+    def close(self) -> None:
+        """Nothing to release (a pool lives for one run)."""
 
 
-_installed: dict[str, Callable[[object], object]] = {}
+_current: dict[str, Callable[[object], object]] = {}  # in a worker: the frame function of the run
 
 
-def _install(fn: Callable[[object], object]) -> None:
-    """Worker initializer: keep the (unpickled once) job function for this process."""
-    _installed["fn"] = fn
-
-
-def _call_installed(job: object) -> object:
-    return _installed["fn"](job)
+def _call(key: str, fn: Callable[[object], object], job: object) -> object:
+    """Run ``job`` with the run's function: the first one this worker received for ``key`` (it
+    keeps its state, a window of read scans, from job to job; an earlier run's is dropped)."""
+    if key not in _current:
+        _current.clear()
+        _current[key] = fn
+    return _current[key](job)
 
 
 class ProcessExecutor:
-    """A pool of ``workers`` spawned processes (``fn`` and the jobs must be picklable).
+    """A pool of ``workers`` spawned processes (``fn`` and the jobs must be picklable), started on
+    first use and kept for every later run (sequence) until :meth:`close`.
 
     Spawned rather than forked: the parent may run threads (progress display, numba's OpenMP pool),
-    which a fork would copy in an undefined state.
+    which a fork would copy in an undefined state. ``fn`` travels with each job (a frame function is
+    paths, poses and the config: small next to the grids that come back); a worker keeps the first
+    copy of each run. A worker that dies (killed, out of memory) breaks the pool: a new one is
+    started and the unfinished jobs are submitted again.
     """
 
     name = "processes"
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
+        self.restarts = 0  # pools started again after a worker died
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
 
     def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
-        initializer: Callable[..., None] = _install
-        pool = ProcessPoolExecutor(
-            max_workers=self.workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=initializer,
-            initargs=(fn,),
-        )
+        key = uuid.uuid4().hex
+        if self._pool is None:
+            self._pool = self._new_pool()
 
-        def submit(job: J) -> Future[R]:
-            return pool.submit(_call_installed, job)  # type: ignore[arg-type]
+        def submit_to(pool: ProcessPoolExecutor) -> Submit[J, R]:
+            return lambda job: pool.submit(_call, key, fn, job)  # type: ignore[arg-type]
 
-        yield from _ordered_window(pool, submit, jobs, self.workers)
+        def restart() -> Submit[J, R]:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = self._new_pool()
+            self.restarts += 1
+            return submit_to(self._pool)
 
+        yield from _ordered_window(submit_to(self._pool), jobs, self.workers, restart=restart)
 
-def make_executor(config: ExecutionConfig, n_jobs: int | None = None) -> Executor:
-    """The executor of ``config`` (``n_jobs``: how many jobs there are, to not start idle workers)."""
-    if config.executor == "inline":
-        return InlineExecutor()
-    workers = config.jobs or available_cores()
-    if config.executor == "auto" and config.jobs is None:
-        workers = min(workers, MAX_AUTO_WORKERS)
-    if n_jobs is not None:
-        workers = max(1, min(workers, n_jobs))
-    if config.executor == "processes":
-        return ProcessExecutor(workers)
-    if config.executor == "auto" and workers == 1:
-        return InlineExecutor()
-    return ThreadExecutor(workers)
+    def close(self) -> None:
+        """Stop the worker processes."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of this pool's workers (for tests that kill one)."""
+        # concurrent.futures keeps them in ``_processes`` (pid -> Process) since Python 3.3.
+        processes: dict[int, object] = getattr(self._pool, "_processes", None) or {}
+        return list(processes)

@@ -7,10 +7,13 @@ from typing import Annotated
 
 import typer
 
+from converters.folder_source import find_sequences
 from occ_ingest.commands.lidar_options import (
     PANEL_AGG,
     VoxelizeOptions,
+    convert_sequences,
     convert_with_progress,
+    parse_sequences,
     with_voxelize_options,
 )
 from occ_ingest.commands.source_options import (
@@ -46,17 +49,29 @@ def voxelize(
 ) -> int:
     """Voxelize a LiDAR recording into VAA-STU / SemanticKITTI scene-completion voxels.
 
-    The same pipeline and defaults as `occ-ingest stu` (the reference release config) for any
-    source: aggregates each output scan with its future scans (the recording's poses or kiss-icp),
-    votes the majority raw label per voxel, traces .occluded/.invalid from the sensor origins and
-    writes OUT/<seq>/voxels, OUT/labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt and
-    manifest.json. Reruns resume; --jobs / --executor choose where frames are computed (the bytes
-    written do not depend on it). SOURCE: a SemanticKITTI/STU folder, an Ouster .pcap (metadata
-    JSON beside it, or --meta) or .osf, a ROS 1/ROS 2/MCAP bag with a PointCloud2 or raw ouster_ros
-    lidar_packets topic (--topic when it has several).
+        The same pipeline and defaults as `occ-ingest stu` (the reference release config) for any
+        source: aggregates each output scan with its future scans (the recording's poses or kiss-icp),
+        votes the majority raw label per voxel, traces .occluded/.invalid from the sensor origins and
+        writes OUT/<seq>/voxels, OUT/labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt and
+        manifest.json. Reruns resume; --jobs / --executor choose where frames are computed (the bytes
+    from converters.folder_source import find_sequences
+    from occ_ingest.commands.lidar_options import (
+        PANEL_AGG,
+        VoxelizeOptions,
+        convert_sequences,
+        convert_with_progress,
+        parse_sequences,
     """
     options = dataclasses.replace(options, deskew=deskew)
     options.config(), options.execution()  # bad options fail before the source is read
+    names = None if seq is None else parse_sequences(seq, lambda: list(find_sequences(source)))
+    if names is not None:
+        return convert_sequences(
+            names,
+            lambda name: open_cli_source(source, name, source_name, topic, meta, labels),
+            options,
+            "occ-ingest voxelize",
+        )
     opened = open_cli_source(source, seq, source_name, topic, meta, labels)
     convert_with_progress(opened, options, "occ-ingest voxelize", seq=seq)
     return 0
