@@ -44,12 +44,13 @@ class EditedCase:
 def edited_case(tmp_path_factory: pytest.TempPathFactory) -> EditedCase:
     """An 8-scan simulation, converted with ``occ-ingest stu`` (frames 0 and 5), with edited-frame
     ground truth for both frames and the pseudo-depth maps a monocular network would give."""
-    from converters.stu import StuConfig, convert_sequence, open_sequence
+    from converters.folder_source import open_sequence
+    from converters.voxelize import VoxelizeConfig, convert_sequence
 
     root = tmp_path_factory.mktemp("augment")
     seq = simulate_sequence(root / "sim", "1", config=CONFIG)
     write_edited_frames(seq, EDITED_FRAMES, CONFIG)
-    convert_sequence(open_sequence(root / "sim", "1"), root / "vaa", StuConfig(poses="file"))
+    convert_sequence(open_sequence(root / "sim", "1"), root / "vaa", VoxelizeConfig(poses="file"))
     inputs, truth = {}, {}
     for frame in EDITED_FRAMES:
         folder = seq / "ground_truth" / "edited" / f"{frame:06d}"
