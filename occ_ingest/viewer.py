@@ -27,6 +27,7 @@ import os
 import socket
 import subprocess
 import tempfile
+import threading
 import time
 import urllib.parse
 import uuid
@@ -669,6 +670,52 @@ def stop_web_server(proc: subprocess.Popen[bytes]) -> None:
             proc.wait()
 
 
+class _RrdFileWriter:
+    """The bytes of a Rerun FileSink, written into ``tmp`` by our own thread through a pipe.
+
+    rerun 0.46's own file writer blocks forever in ``flush``/``disconnect`` once a write fails (a
+    full disk), so the FileSink writes into a pipe instead and this thread copies it into the file:
+    a failed write becomes :attr:`error` (an OSError naming ``name``), and the rest of the pipe is
+    drained and dropped so rerun never blocks. (A BinaryStream is no substitute: each ``read`` is
+    a complete stream with its own footer, and their concatenation fails ``rerun rrd verify``.)
+    """
+
+    CHUNK_BYTES = 1 << 20
+
+    def __init__(self, tmp: Path, name: Path) -> None:
+        self.name = name
+        self.error: OSError | None = None
+        target = open(tmp, "wb")  # noqa: SIM115 (closed by the thread)
+        self._read_fd, self._write_fd = os.pipe()
+        self.sink = rr.FileSink(f"/dev/fd/{self._write_fd}")
+        self._thread = threading.Thread(target=self._copy, args=(target,), name="rrd-writer", daemon=True)
+        self._thread.start()
+
+    def _copy(self, target: Any) -> None:
+        with os.fdopen(self._read_fd, "rb", buffering=0) as source:
+            try:
+                with target:
+                    while chunk := source.read(self.CHUNK_BYTES):
+                        target.write(chunk)
+            except OSError as err:
+                self.error = OSError(err.errno, err.strerror, str(self.name))
+                while source.read(self.CHUNK_BYTES):
+                    pass
+
+    def check(self) -> None:
+        """Raise the write error as soon as there is one (no use logging more frames)."""
+        if self.error is not None:
+            raise self.error
+
+    def close(self) -> None:
+        """Wait for the last bytes (call after rerun closed the sink); raise a write error."""
+        if self._write_fd >= 0:
+            os.close(self._write_fd)
+            self._write_fd = -1
+        self._thread.join()
+        self.check()
+
+
 class RerunRecorder:
     """Log frames to a Rerun recording while converting (or viewing); one instance per output.
 
@@ -734,14 +781,17 @@ class RerunRecorder:
         self._closed = False
         self._finished = False
         self._tmp: Path | None = None
+        self._writer: _RrdFileWriter | None = None
         self._server: subprocess.Popen[bytes] | None = None
         self.rec = new_recording(app_id)
         sinks: list[Any] = []
+        if self.path is not None:  # an OSError here names the path (no temporary file yet)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+            self._writer = _RrdFileWriter(tmp, self.path)
+            self._tmp = tmp
+            sinks.append(self._writer.sink)
         try:
-            if self.path is not None:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
-                self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-                sinks.append(rr.FileSink(str(self._tmp)))
             if spawn:
                 self.rec.spawn(port=grpc_port, connect=False, default_blueprint=default_blueprint())
                 sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{grpc_port}/proxy"))
@@ -764,6 +814,8 @@ class RerunRecorder:
     ) -> None:
         if self._closed:
             raise ConfigError("the Rerun recorder is closed")
+        if self._writer is not None:
+            self._writer.check()
         set_frame_time(self.rec, frame_index, time_s)
         if T_world_lidar is not None:
             T = np.asarray(T_world_lidar, dtype=np.float64)
@@ -1035,6 +1087,8 @@ class RerunRecorder:
         try:
             self.finish()
             self.rec.disconnect()
+            if self._writer is not None:
+                self._writer.close()
         except BaseException:
             self._discard()  # e.g. the file writer gave up on a full disk: no .tmp stays behind
             raise
@@ -1053,6 +1107,9 @@ class RerunRecorder:
         self._closed = True
         with contextlib.suppress(Exception):
             self.rec.disconnect()
+        if self._writer is not None:
+            with contextlib.suppress(OSError):
+                self._writer.close()
         self._stop_server()
         if self._tmp is not None:
             with contextlib.suppress(FileNotFoundError):

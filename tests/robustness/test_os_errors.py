@@ -11,13 +11,14 @@ from __future__ import annotations
 import errno
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from occ_ingest import atomic
 from occ_ingest.simulation.sequence import packaged_camera_config
-from tests.robustness.helpers import assert_one_error, leftovers, make_stu, snapshot, stu_args
+from tests.robustness.helpers import REPO, assert_one_error, leftovers, make_stu, snapshot, stu_args
 
 
 @pytest.fixture
@@ -132,3 +133,66 @@ def test_force_over_a_symlinked_output_replaces_the_link_only(tmp_path: Path, ru
     assert (out / "1").is_dir() and not (out / "1").is_symlink() and (out / "1" / "manifest.json").is_file()
     assert (elsewhere / "keep.txt").read_text() == "someone's data"
     assert leftovers(out) == []
+
+
+VIEW_TIMEOUT_S = 120
+"""A full disk must end the run; this only bounds a hang (a run takes a few seconds)."""
+
+FULL_DISK_WRITER = """
+import errno, sys
+import occ_ingest.viewer as viewer
+from occ_ingest.cli import main
+
+class FullDisk:
+    def __init__(self, path, mode):
+        self.file = open(path, mode)
+    def __enter__(self):
+        return self
+    def __exit__(self, *exc):
+        self.file.close()
+    def write(self, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+viewer.open = FullDisk
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def view_save_in_child(sequence: Path, rrd: Path, *, inject_full_disk: bool) -> tuple[int, str]:
+    """(exit code, stderr) of ``occ-ingest view SEQUENCE --save RRD`` in a child process that must
+    end within VIEW_TIMEOUT_S; ``inject_full_disk``: every write into the .rrd fails with ENOSPC."""
+    args = ["view", str(sequence), "--save", str(rrd)]
+    command = ["-c", FULL_DISK_WRITER, *args] if inject_full_disk else ["-m", "occ_ingest", *args]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    with subprocess.Popen(
+        [sys.executable, *command],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    ) as child:
+        try:
+            _, err = child.communicate(timeout=VIEW_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            pytest.fail(f"view --save onto a full disk still runs after {VIEW_TIMEOUT_S} s")
+    return child.returncode, err
+
+
+def test_view_save_with_failing_writes(stu_input: Path, tmp_path: Path) -> None:
+    """Every write of the .rrd fails with ENOSPC (as on a full disk): one error line naming the
+    .rrd, exit 1, no temporary file, and rerun's own writer never blocks the exit."""
+    rrd = tmp_path / "out" / "v.rrd"
+    code, err = view_save_in_child(stu_input / "5", rrd, inject_full_disk=True)
+    assert_one_error(code, err, f"{rrd}: No space left on device")
+    assert list(rrd.parent.iterdir()) == []
+
+
+def test_view_save_onto_a_real_full_disk(tiny_tmpfs: Path, stu_input: Path) -> None:
+    filler = tiny_tmpfs / "filler"
+    filler.write_bytes(bytes(160 * 1024))  # leaves ~32 KiB of the 192 KiB: the .rrd needs ~100 KiB
+    rrd = tiny_tmpfs / "v.rrd"
+    code, err = view_save_in_child(stu_input / "5", rrd, inject_full_disk=False)
+    assert_one_error(code, err, f"{rrd}: No space left on device")
+    assert list(tiny_tmpfs.iterdir()) == [filler]
