@@ -3,8 +3,9 @@
 Library code raises :class:`OccIngestError`; only this module prints it (``error: ...`` on one
 line on stderr) and chooses the exit code 1. Failures the library does not foresee one by one are
 mapped here too, once for every command: an ``OSError`` (missing folder, read-only or full disk,
-symlink loop...) becomes ``error: <path>: <what the system said>``, text that is not UTF-8, an
-allocation that fails and Rerun's file writer giving up each get one line. ``--debug`` shows the
+symlink loop...) becomes ``error: <path>: <what the system said>`` (a failed ``.rrd`` write too:
+the Rerun recorder writes the file itself), text that is not UTF-8 and an allocation that fails
+each get one line. ``--debug`` shows the
 traceback instead.
 """
 
@@ -141,9 +142,6 @@ def _unexpected_error_message(err: BaseException) -> str | None:
     if isinstance(err, MemoryError):
         detail = " ".join(str(err).split())
         return "not enough memory" + (f" ({detail})" if detail else "")
-    if isinstance(err, RuntimeError) and "File-writer" in str(err):
-        # rerun's file sink thread stopped (full or read-only disk) after the recorder was closed
-        return f"Rerun could not write the recording ({' '.join(str(err).split())}); is the disk full?"
     return None
 
 

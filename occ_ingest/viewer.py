@@ -23,6 +23,7 @@ times.txt: a duration, or a timestamp when the values look like Unix epoch secon
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import socket
 import subprocess
@@ -687,6 +688,8 @@ class _RrdFileWriter:
         self.error: OSError | None = None
         target = open(tmp, "wb")  # noqa: SIM115 (closed by the thread)
         self._read_fd, self._write_fd = os.pipe()
+        with contextlib.suppress(AttributeError, OSError):  # Linux: fewer, larger writes and reads
+            fcntl.fcntl(self._write_fd, fcntl.F_SETPIPE_SZ, self.CHUNK_BYTES)
         self.sink = rr.FileSink(f"/dev/fd/{self._write_fd}")
         self._thread = threading.Thread(target=self._copy, args=(target,), name="rrd-writer", daemon=True)
         self._thread.start()
