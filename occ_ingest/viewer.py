@@ -1093,7 +1093,7 @@ class RerunRecorder:
             if self._writer is not None:
                 self._writer.close()
         except BaseException:
-            self._discard()  # e.g. the file writer gave up on a full disk: no .tmp stays behind
+            self._discard()  # e.g. a write of the .rrd failed (full disk): no .tmp stays behind
             raise
         self._closed = True
         self._stop_server()
