@@ -1,15 +1,16 @@
 """ROS 1 / ROS 2 stereo bag -> KITTI stereo sequence folder (see :mod:`converters.kitti_stereo`).
 
-One streaming pass over the image (and depth / odometry) topics: frames are paired by
-``header.stamp`` and handed to a bounded thread pool that decodes, rectifies, computes depth and
-writes PNGs, so memory stays at a few frames whatever the bag's length.
+:class:`BagStereoSource` is the bag as a :class:`converters.stereo_source.StereoSource`: one
+streaming pass over the image (and depth / odometry / TF) topics pairs frames by ``header.stamp``;
+:func:`converters.stereo_source.write_stereo` hands them to a bounded thread pool that decodes,
+rectifies, computes depth and writes PNGs, so memory stays at a few frames whatever the bag's length.
 """
 
 from __future__ import annotations
 
 import re
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,10 +23,10 @@ from converters.ros_image import decode_any, depth_to_metres
 from converters.rosbag_source import TF_TYPES, BagSource, StereoTopics
 from converters.stereo_geometry import StereoGeometry, build_geometry
 from converters.stereo_pairing import PairingStats, StereoPairer
-from converters.stereo_rerun import check_rrd_target, stereo_output
+from converters.stereo_rerun import check_rrd_target
+from converters.stereo_source import LoadPair, StereoEnd, StereoPair, write_stereo
 from converters.tf_poses import FIXED_FRAMES, TfBuffer, fixed_frame, interpolate_poses, kitti_camera_poses
 from occ_ingest.errors import CalibrationError, ConfigError, InputError
-from occ_ingest.stereo_depth import PSEUDO_LIDAR_CONVENTION
 
 F64 = NDArray[np.float64]
 LIDAR_FRAME_PATTERN = re.compile(r"velodyne|lidar|os_sensor|os_lidar|ouster|livox|hesai|rslidar|pandar", re.I)
@@ -273,6 +274,183 @@ def _odom_sample(msg: Any) -> tuple[str, F64]:
     return str(msg.child_frame_id).lstrip("/"), make_T(R, [float(p.x), float(p.y), float(p.z)])
 
 
+class BagStereoSource:
+    """The :class:`converters.stereo_source.StereoSource` of an open bag: its stereo topics paired by
+    ``header.stamp`` (every ``--every``-th pair, the nearest depth image within ``--max-dt``), the
+    camera_infos and TF it is rectified with, and its poses (odometry topic or TF) at the end.
+
+    Raises (on creation):
+        InputError: an image topic is empty or the two sides differ in size.
+        CalibrationError: camera_info missing or not matching the images, no stereo extrinsics.
+    """
+
+    def __init__(self, bag: BagSource, topics: StereoTopics, config: Bag2KittiConfig) -> None:
+        self.bag = bag
+        self.topics = topics
+        self.config = config
+        self.label = bag.label
+        self.depth_topic = config.depth if config.depth_mode == "topic" else None
+        first_left = _first_image(bag, topics.left)
+        first_right = _first_image(bag, topics.right)
+        size_left = _image_size(first_left, topics.left)
+        size_right = _image_size(first_right, topics.right)
+        if size_left != size_right:
+            raise InputError(
+                f"{bag.label}: left images are {size_left[0]}x{size_left[1]}, "
+                f"right {size_right[0]}x{size_right[1]}"
+            )
+        left_cam = _camera(bag, topics.left_info, topics.left, size_left)
+        right_cam = _camera(bag, topics.right_info, topics.right, size_right)
+        self.static_tf, dynamic_tf = _collect_tf(bag)
+        self.transforms = self.static_tf + dynamic_tf
+        self.left_frame = str(first_left.header.frame_id).lstrip("/")
+        right_frame = str(first_right.header.frame_id).lstrip("/")
+        T_right_left = _extrinsics(self.transforms, self.left_frame, right_frame)
+        self.geometry = build_geometry(
+            left_cam,
+            right_cam,
+            T_right_left,
+            rectify=config.rectify,
+            size=config.size,
+            alpha=config.alpha,
+            kitti_size=config.kitti_size,
+        )
+        T_cam0_lidar, lidar_frame = _lidar_T(
+            self.transforms, self.left_frame, self.geometry, config.lidar_frame
+        )
+        self.calib = self.geometry.kitti_calib(T_cam0_lidar)
+        self.tr_source = (
+            f"TF {lidar_frame} -> {self.left_frame}"
+            if lidar_frame
+            else "virtual velodyne (x fwd, y left, z up)"
+        )
+        self.lidar_source = config.depth if self.depth_topic else "sgbm"
+        self.total = (
+            min((t.count for t in bag.topics() if t.topic in (topics.left, topics.right)), default=0)
+            // config.every
+        )
+        self.pairer: StereoPairer[Any] = StereoPairer(config.max_dt_ns)
+        self.tf_buffer = TfBuffer()
+        self.odom: list[tuple[int, F64]] = []
+        self.odom_child = ""
+        self.zero_stamps = 0
+        self.notes: list[str] = []
+        self.poses_source: str | None = None
+
+    def _loader(self, left_msg: Any, right_msg: Any, depth_msg: Any) -> LoadPair:
+        def load() -> tuple[Any, Any, Any]:
+            left_img = decode_any(left_msg, self.topics.left)
+            right_img = decode_any(right_msg, self.topics.right)
+            depth = None
+            if depth_msg is not None:
+                depth = depth_to_metres(decode_any(depth_msg, self.depth_topic or "depth"))
+            return left_img, right_img, depth
+
+        return load
+
+    def pairs(self) -> Iterator[StereoPair]:
+        """One pass over the image, depth, odometry and TF topics; pairs as they are matched."""
+        bag, topics, config, depth_topic = self.bag, self.topics, self.config, self.depth_topic
+        read_topics = [topics.left, topics.right]
+        if depth_topic:
+            read_topics.append(depth_topic)
+        if topics.odometry:
+            read_topics.append(topics.odometry)
+        for tf in self.static_tf:
+            self.tf_buffer.add_static(tf.parent, tf.child, tf.T_parent_child)
+        dynamic_tf_topics = [
+            t.topic for t in bag.topics() if t.msgtype in TF_TYPES and not t.topic.endswith("tf_static")
+        ]
+        read_topics.extend(dynamic_tf_topics)
+        depth_buffer: deque[tuple[int, Any]] = deque(maxlen=16)
+        pair_index = 0
+
+        def kept(pairs: list[tuple[int, int, Any, Any]]) -> Iterator[StereoPair]:
+            nonlocal pair_index
+            for stamp_l, _stamp_r, left_msg, right_msg in pairs:
+                keep = pair_index % config.every == 0
+                pair_index += 1
+                if not keep:
+                    continue
+                depth_msg = None
+                if depth_topic:
+                    near = [
+                        (abs(s - stamp_l), m) for s, m in depth_buffer if abs(s - stamp_l) <= config.max_dt_ns
+                    ]
+                    depth_msg = min(near, key=lambda item: item[0])[1] if near else None
+                yield StereoPair(stamp_l, self._loader(left_msg, right_msg, depth_msg))
+
+        for topic, bag_time, msg in bag.messages(read_topics):
+            if topic in dynamic_tf_topics:
+                self.tf_buffer.add_message(msg, static=False, source=f"{bag.label} {topic}")
+                continue
+            if topic == topics.odometry:
+                self.odom_child, T = _odom_sample(msg)
+                self.odom.append((_stamp_ns(msg) or bag_time, T))
+                continue
+            stamp = _stamp_ns(msg)
+            if stamp == 0:
+                self.zero_stamps += 1
+                stamp = bag_time
+            if topic == depth_topic:
+                depth_buffer.append((stamp, msg))
+                continue
+            side = "left" if topic == topics.left else "right"
+            yield from kept(self.pairer.push(side, stamp, msg))
+        yield from kept(self.pairer.flush())
+
+    def finish(self, stamps_ns: Sequence[int], missing_depth: int) -> StereoEnd:
+        """Poses from the odometry topic (else TF), the notes and the bag's manifest sections.
+
+        Raises:
+            InputError: no left/right pairs within --max-dt.
+            CalibrationError: --pose-frame has no TF chain to the camera frame.
+        """
+        config, topics, stamps, notes = self.config, self.topics, stamps_ns, self.notes
+        if not stamps:
+            raise InputError(
+                f"{self.label}: no left/right pairs within --max-dt {config.max_dt_ns / 1e6:g} ms "
+                f"({self.pairer.stats.summary()})"
+            )
+        poses = None
+        if topics.odometry and config.pose_frame is None:
+            poses, why = _odometry_poses(
+                self.odom,
+                stamps=stamps,
+                child_frame=self.odom_child,
+                left_frame=self.left_frame,
+                transforms=self.transforms,
+                geometry=self.geometry,
+            )
+            self.poses_source = topics.odometry if poses is not None else None
+            if poses is None:
+                notes.append(f"odometry {topics.odometry} not used: {why}")
+        if poses is None:
+            poses, why = _tf_poses(
+                self.tf_buffer,
+                stamps=stamps,
+                left_frame=self.left_frame,
+                geometry=self.geometry,
+                wanted=config.pose_frame,
+            )
+            self.poses_source = why if poses is not None else None
+            if poses is None:
+                notes.append(f"poses.txt not written: {why}")
+        if self.zero_stamps:
+            notes.append(f"{self.zero_stamps} messages had a zero header.stamp; their bag time was used")
+        if missing_depth:
+            notes.append(f"{missing_depth} pairs had no depth message within --max-dt")
+        sections = {
+            "topics": topics,
+            "pairing": self.pairer.stats,
+            "poses_source": self.poses_source,
+            "first_stamp_ns": stamps[0],
+            "stamps_ns": list(stamps),
+            "notes": notes,
+        }
+        return StereoEnd(poses=poses, sections=sections)
+
+
 def convert_bag(
     bags: Sequence[Path],
     out: Path,
@@ -282,7 +460,8 @@ def convert_bag(
     progress: Progress | None = None,
     rerun: Path | None = None,
 ) -> Bag2KittiResult:
-    """Convert a stereo recording to ``out/sequences/<seq>`` (and the pseudo-LiDAR folder).
+    """Convert a stereo recording to ``out/sequences/<seq>`` (and the pseudo-LiDAR folder) through
+    :class:`BagStereoSource` and :func:`converters.stereo_source.write_stereo`.
 
     ``rerun``: also log every written frame to this ``.rrd`` (see :mod:`converters.stereo_rerun`);
     not written when an identical output exists and nothing is converted.
@@ -295,209 +474,50 @@ def convert_bag(
     if rerun is not None:
         check_rrd_target(rerun, force)
     with BagSource(bags) as bag:
-        depth_topic = config.depth if config.depth_mode == "topic" else None
-        topics = bag.find_stereo_topics(config.left, config.right, depth_topic)
+        topics = bag.find_stereo_topics(
+            config.left, config.right, config.depth if config.depth_mode == "topic" else None
+        )
         inputs = {
             "bags": [str(p) for p in bag.paths],
             "sizes": [p.stat().st_size if p.is_file() else None for p in bag.paths],
         }
         existing = check_output(out, config.seq, config, inputs, force)
-        first_left = _first_image(bag, topics.left)
-        first_right = _first_image(bag, topics.right)
-        size_left = _image_size(first_left, topics.left)
-        size_right = _image_size(first_right, topics.right)
-        if size_left != size_right:
-            raise InputError(
-                f"{bag.label}: left images are {size_left[0]}x{size_left[1]}, "
-                f"right {size_right[0]}x{size_right[1]}"
-            )
-        left_cam = _camera(bag, topics.left_info, topics.left, size_left)
-        right_cam = _camera(bag, topics.right_info, topics.right, size_right)
-        static_tf, dynamic_tf = _collect_tf(bag)
-        transforms = static_tf + dynamic_tf
-        left_frame = str(first_left.header.frame_id).lstrip("/")
-        right_frame = str(first_right.header.frame_id).lstrip("/")
-        T_right_left = _extrinsics(transforms, left_frame, right_frame)
-        geometry = build_geometry(
-            left_cam,
-            right_cam,
-            T_right_left,
-            rectify=config.rectify,
-            size=config.size,
-            alpha=config.alpha,
-            kitti_size=config.kitti_size,
-        )
-        T_cam0_lidar, lidar_frame = _lidar_T(transforms, left_frame, geometry, config.lidar_frame)
-        calib = geometry.kitti_calib(T_cam0_lidar)
+        source = BagStereoSource(bag, topics, config)
         if existing:
-            seq_dir = sequence_dir(out, config.seq)
             return Bag2KittiResult(
-                seq_dir,
+                sequence_dir(out, config.seq),
                 0,
                 topics,
                 PairingStats(),
-                geometry,
+                source.geometry,
                 None,
                 None,
                 skipped=True,
                 notes=["identical output exists; nothing done"],
             )
-
-        read_topics = [topics.left, topics.right]
-        if depth_topic:
-            read_topics.append(depth_topic)
-        if topics.odometry:
-            read_topics.append(topics.odometry)
-        tf_buffer = TfBuffer()
-        for tf in static_tf:
-            tf_buffer.add_static(tf.parent, tf.child, tf.T_parent_child)
-        dynamic_tf_topics = [
-            t.topic for t in bag.topics() if t.msgtype in TF_TYPES and not t.topic.endswith("tf_static")
-        ]
-        read_topics.extend(dynamic_tf_topics)
-        total = (
-            min((t.count for t in bag.topics() if t.topic in (topics.left, topics.right)), default=0)
-            // config.every
-        )
-        pairer: StereoPairer[Any] = StereoPairer(config.max_dt_ns)
-        depth_buffer: deque[tuple[int, Any]] = deque(maxlen=16)
-        odom: list[tuple[int, F64]] = []
-        odom_child = ""
-        stamps: list[int] = []
-        zero_stamps = 0
         lidar_name = config.resolved_lidar_name
-        notes: list[str] = []
-
-        def loader(left_msg: Any, right_msg: Any, depth_msg: Any) -> Callable[[], tuple[Any, Any, Any]]:
-            def load() -> tuple[Any, Any, Any]:
-                left_img = decode_any(left_msg, topics.left)
-                right_img = decode_any(right_msg, topics.right)
-                depth = None
-                if depth_msg is not None:
-                    depth = depth_to_metres(decode_any(depth_msg, depth_topic or "depth"))
-                return left_img, right_img, depth
-
-            return load
-
-        with stereo_output(
+        written = write_stereo(
+            source,
             out,
-            config.seq,
-            geometry=geometry,
-            calib=calib,
+            seq=config.seq,
+            command="bag2kitti",
+            config=config,
+            inputs=inputs,
             depth=config.depth_mode,
             max_depth_m=config.max_depth_m,
             workers=config.workers,
             lidar_name=lidar_name,
             rerun=rerun,
             force=force,
-            command="bag2kitti",
-            source=bag.label,
-        ) as (writer, pipeline, rrd):
-            pair_index = 0
-
-            def handle(pairs: list[tuple[int, int, Any, Any]]) -> None:
-                nonlocal pair_index
-                for stamp_l, _stamp_r, left_msg, right_msg in pairs:
-                    keep = pair_index % config.every == 0
-                    pair_index += 1
-                    if not keep:
-                        continue
-                    depth_msg = None
-                    if depth_topic:
-                        near = [
-                            (abs(s - stamp_l), m)
-                            for s, m in depth_buffer
-                            if abs(s - stamp_l) <= config.max_dt_ns
-                        ]
-                        depth_msg = min(near, key=lambda item: item[0])[1] if near else None
-                    time_s = (stamp_l - (stamps[0] if stamps else stamp_l)) / 1e9
-                    pipeline.submit(len(stamps), loader(left_msg, right_msg, depth_msg), time_s)
-                    stamps.append(stamp_l)
-                    if progress is not None:
-                        progress(len(stamps), total)
-
-            with pipeline:
-                for topic, bag_time, msg in bag.messages(read_topics):
-                    if topic in dynamic_tf_topics:
-                        tf_buffer.add_message(msg, static=False, source=f"{bag.label} {topic}")
-                        continue
-                    if topic == topics.odometry:
-                        odom_child, T = _odom_sample(msg)
-                        odom.append((_stamp_ns(msg) or bag_time, T))
-                        continue
-                    stamp = _stamp_ns(msg)
-                    if stamp == 0:
-                        zero_stamps += 1
-                        stamp = bag_time
-                    if topic == depth_topic:
-                        depth_buffer.append((stamp, msg))
-                        continue
-                    side = "left" if topic == topics.left else "right"
-                    handle(pairer.push(side, stamp, msg))
-                handle(pairer.flush())
-                pipeline.close()
-            if not stamps:
-                raise InputError(
-                    f"{bag.label}: no left/right pairs within --max-dt {config.max_dt_ns / 1e6:g} ms "
-                    f"({pairer.stats.summary()})"
-                )
-            poses, poses_source = None, None
-            if topics.odometry and config.pose_frame is None:
-                poses, why = _odometry_poses(
-                    odom,
-                    stamps=stamps,
-                    child_frame=odom_child,
-                    left_frame=left_frame,
-                    transforms=transforms,
-                    geometry=geometry,
-                )
-                poses_source = topics.odometry if poses is not None else None
-                if poses is None:
-                    notes.append(f"odometry {topics.odometry} not used: {why}")
-            if poses is None:
-                poses, why = _tf_poses(
-                    tf_buffer,
-                    stamps=stamps,
-                    left_frame=left_frame,
-                    geometry=geometry,
-                    wanted=config.pose_frame,
-                )
-                poses_source = why if poses is not None else None
-                if poses is None:
-                    notes.append(f"poses.txt not written: {why}")
-            if zero_stamps:
-                notes.append(f"{zero_stamps} messages had a zero header.stamp; their bag time was used")
-            if pipeline.missing_depth:
-                notes.append(f"{pipeline.missing_depth} pairs had no depth message within --max-dt")
-            times = (np.asarray(stamps, dtype=np.int64) - stamps[0]) / 1e9
-            if rrd is not None and poses is not None:
-                rrd.log_poses(poses, times)
-            lidar_source = None if lidar_name is None else (config.depth if depth_topic else "sgbm")
-            seq_dir = writer.commit(
-                calib=calib,
-                times_s=times,
-                poses=poses,
-                command="bag2kitti",
-                config=config,
-                inputs=inputs,
-                topics=topics,
-                pairing=pairer.stats,
-                geometry=geometry.describe(),
-                tr_source=f"TF {lidar_frame} -> {left_frame}"
-                if lidar_frame
-                else "virtual velodyne (x fwd, y left, z up)",
-                poses_source=poses_source,
-                pseudo_lidar={
-                    "source": lidar_source,
-                    "folder": f"sequences_{lidar_name}_lidar",
-                    "convention": PSEUDO_LIDAR_CONVENTION,
-                }
-                if lidar_name
-                else None,
-                first_stamp_ns=stamps[0],
-                stamps_ns=stamps,
-                notes=notes,
-            )
-        return Bag2KittiResult(
-            seq_dir, len(stamps), topics, pairer.stats, geometry, poses_source, lidar_source, notes=notes
+            on_pair=None if progress is None else lambda n: progress(n, source.total),
         )
+    return Bag2KittiResult(
+        written.sequence_dir,
+        len(written.stamps_ns),
+        topics,
+        source.pairer.stats,
+        source.geometry,
+        source.poses_source,
+        None if lidar_name is None else source.lidar_source,
+        notes=source.notes,
+    )

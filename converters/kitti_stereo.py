@@ -1,4 +1,5 @@
-"""KITTI stereo sequence folder (output of ``bag2kitti`` / ``zed2kitti``), writer and reader.
+"""KITTI stereo sequence folder (output of ``bag2kitti`` / ``zed2kitti`` through
+:func:`converters.stereo_source.write_stereo`), writer and reader.
 
 Layout (see the README command reference)::
 

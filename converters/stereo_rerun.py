@@ -11,8 +11,6 @@ The .rrd is written to a temporary file and moved into place when the conversion
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -21,8 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.kitti import KittiCalib
-from converters.kitti_stereo import KittiStereoWriter, WrittenFrame
-from converters.stereo_geometry import FramePipeline, StereoGeometry
+from converters.kitti_stereo import WrittenFrame
 from occ_ingest.errors import ConfigError, OutputExistsError
 
 
@@ -97,39 +94,3 @@ class StereoRerunLog:
 def describe(command: str, source: Any, seq_dir: Path) -> str:
     """Markdown of the recording's description view."""
     return f"# occ-ingest {command}\n\n- source: `{source}`\n- output: `{seq_dir}`\n"
-
-
-@contextlib.contextmanager
-def stereo_output(
-    out: Path,
-    seq: str,
-    *,
-    geometry: StereoGeometry,
-    calib: KittiCalib,
-    depth: str,
-    max_depth_m: float,
-    workers: int,
-    lidar_name: str | None,
-    rerun: Path | None,
-    force: bool,
-    command: str,
-    source: Any,
-) -> Iterator[tuple[KittiStereoWriter, FramePipeline, StereoRerunLog | None]]:
-    """The KITTI writer of ``out``/``seq``, the frame pipeline writing into it, and the ``--rerun`` log
-    (None without ``rerun``) each written frame also goes to: bag2kitti and zed2kitti share this."""
-    with (
-        KittiStereoWriter(out, seq, lidar_name=lidar_name) as writer,
-        StereoRerunLog(rerun, calib, force=force, description=describe(command, source, writer.final_seq))
-        if rerun is not None
-        else contextlib.nullcontext() as rrd,
-    ):
-        pipeline = FramePipeline(
-            geometry,
-            writer,
-            T_cam0_lidar=calib.T_cam_lidar,
-            depth=depth,
-            max_depth_m=max_depth_m,
-            workers=workers,
-            on_frame=rrd,
-        )
-        yield writer, pipeline, rrd

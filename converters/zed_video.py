@@ -1,5 +1,7 @@
 """ZED side-by-side video (a file, or a live UVC camera through ``cv2.VideoCapture``) -> KITTI stereo
 sequence folder, rectified with the camera's factory calibration ``SN<serial>.conf``.
+:class:`ZedStereoSource` is the stream as a :class:`converters.stereo_source.StereoSource`, written
+by :func:`converters.stereo_source.write_stereo` (the path ``bag2kitti`` uses too).
 
 Each frame is ``[left | right]`` side by side (a ZED over UVC streams 2 x width by height). A live
 run stops cleanly at ``--frames`` / ``--duration`` or on Ctrl-C (:func:`stop_on_interrupt`): the
@@ -15,7 +17,7 @@ import re
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -27,9 +29,9 @@ from numpy.typing import NDArray
 
 from converters.kitti_stereo import check_output, sequence_dir
 from converters.stereo_geometry import StereoGeometry, build_geometry
-from converters.stereo_rerun import check_rrd_target, stereo_output
+from converters.stereo_rerun import check_rrd_target
+from converters.stereo_source import StereoEnd, StereoPair, write_stereo
 from occ_ingest.errors import CalibrationError, ConfigError, InputError, OutputExistsError
-from occ_ingest.stereo_depth import PSEUDO_LIDAR_CONVENTION
 
 # --resolution names (ZED SDK) -> section names of the .conf
 RESOLUTION_SECTIONS = {
@@ -191,6 +193,105 @@ def stop_on_interrupt() -> Iterator[threading.Event]:
         signal.signal(signal.SIGINT, previous)
 
 
+class ZedStereoSource:
+    """The :class:`converters.stereo_source.StereoSource` of an open :class:`SideBySideCapture`,
+    rectified with the ``.conf`` section of its frame size: frames thinned to ``--fps`` (files), stopped
+    at ``--frames`` / ``--duration`` / ``stop`` (Ctrl-C); a video file cut short by Ctrl-C is incomplete.
+
+    Raises (on creation):
+        InputError: the source gives no frames.
+        CalibrationError: the .conf has no section for the frames' resolution.
+    """
+
+    def __init__(
+        self,
+        capture: SideBySideCapture,
+        stereos: dict[str, Any],
+        section: str | None,
+        conf: Path,
+        config: Zed2KittiConfig,
+        stop: threading.Event | None = None,
+    ) -> None:
+        from calib.zed import resolution_for_width
+
+        self.capture = capture
+        self.config = config
+        self.stop = stop
+        self.label = capture.source
+        self.stopped_by = "end of stream"
+        self.started = time.monotonic()
+        self.elapsed_s = 0.0  # from opening to the last pair written (set by finish)
+        first = capture.read()
+        if first is None:
+            raise InputError(f"{capture.source}: no frames could be read")
+        self.first: tuple[int, NDArray[np.uint8], NDArray[np.uint8]] = first
+        width, height = first[1].shape[1], first[1].shape[0]
+        self.section = section or resolution_for_width(width)
+        if self.section not in stereos:
+            raise CalibrationError(
+                f"{conf}: no [LEFT_CAM_{self.section}] calibration for {width}x{height} frames; sections: "
+                + ", ".join(sorted(stereos))
+            )
+        zed = stereos[self.section]
+        if zed.left.size != (width, height):
+            raise CalibrationError(
+                f"{conf}: [{self.section}] is for {zed.left.width}x{zed.left.height} eyes but "
+                f"{capture.source} gives {width}x{height} (side-by-side {2 * width}x{height})"
+            )
+        self.geometry = build_geometry(
+            zed.left,
+            zed.right,
+            zed.T_right_left,
+            rectify="on",
+            size=config.size,
+            alpha=config.alpha,
+            kitti_size=config.kitti_size,
+        )
+        self.calib = self.geometry.kitti_calib()
+        self.tr_source = "virtual velodyne (x fwd, y left, z up)"
+        self.lidar_source = "sgbm"
+
+    def pairs(self) -> Iterator[StereoPair]:
+        """Frames from the first one read until the end of the stream or a stop condition."""
+        config, capture = self.config, self.capture
+        period = None if (config.fps is None or capture.live) else round(1e9 / config.fps)
+        next_keep = 0
+        kept: list[int] = []
+        item: tuple[int, NDArray[np.uint8], NDArray[np.uint8]] | None = self.first
+        while item is not None:
+            t_ns, left, right = item
+            if period is None or t_ns >= next_keep:
+                if period is not None:
+                    next_keep = t_ns + period - period // 10
+                frame = (left, right, None)
+                kept.append(t_ns)
+                yield StereoPair(t_ns, lambda frame=frame: frame)  # type: ignore[misc]
+            if config.frames is not None and len(kept) >= config.frames:
+                self.stopped_by = "--frames"
+                break
+            if config.duration_s is not None and (t_ns - kept[0]) / 1e9 >= config.duration_s:
+                self.stopped_by = "--duration"
+                break
+            if self.stop is not None and self.stop.is_set():
+                self.stopped_by = "Ctrl-C"
+                break
+            item = capture.read()
+
+    def finish(self, stamps_ns: Sequence[int], missing_depth: int) -> StereoEnd:
+        """No poses; incomplete when Ctrl-C cut a video file short (a live capture ends wherever it is
+        stopped, a file lacks its rest)."""
+        self.elapsed_s = time.monotonic() - self.started
+        return StereoEnd(
+            complete=self.capture.live or self.stopped_by != "Ctrl-C",
+            sections={
+                "resolution": self.section,
+                "stopped_by": self.stopped_by,
+                "interrupted": self.stopped_by == "Ctrl-C",
+                "live": self.capture.live,
+            },
+        )
+
+
 def convert_zed(
     source: str,
     conf: Path,
@@ -202,7 +303,8 @@ def convert_zed(
     progress: Progress | None = None,
     rerun: Path | None = None,
 ) -> Zed2KittiResult:
-    """Convert a side-by-side ZED stream to ``out/sequences/<seq>``.
+    """Convert a side-by-side ZED stream to ``out/sequences/<seq>`` through :class:`ZedStereoSource`
+    and :func:`converters.stereo_source.write_stereo`.
 
     ``rerun``: also log every written frame to this ``.rrd`` (see :mod:`converters.stereo_rerun`);
     it is complete when the conversion ends, also when stopped by ``stop`` (Ctrl-C).
@@ -212,7 +314,7 @@ def convert_zed(
         CalibrationError: the .conf has no section for the frames' resolution.
         OutputExistsError: another output exists and ``force`` is False.
     """
-    from calib.zed import ZED_RESOLUTIONS, read_zed_conf, resolution_for_width
+    from calib.zed import ZED_RESOLUTIONS, read_zed_conf
 
     if rerun is not None:
         check_rrd_target(rerun, force)
@@ -231,104 +333,32 @@ def convert_zed(
     else:
         existing = check_output(out, config.seq, config, inputs, force)
     with SideBySideCapture(source, eye_size=eye_size, fps=config.fps) as capture:
-        first = capture.read()
-        if first is None:
-            raise InputError(f"{source}: no frames could be read")
-        width, height = first[1].shape[1], first[1].shape[0]
-        section = section or resolution_for_width(width)
-        if section not in stereos:
-            raise CalibrationError(
-                f"{conf}: no [LEFT_CAM_{section}] calibration for {width}x{height} frames; sections: "
-                + ", ".join(sorted(stereos))
-            )
-        zed = stereos[section]
-        if zed.left.size != (width, height):
-            raise CalibrationError(
-                f"{conf}: [{section}] is for {zed.left.width}x{zed.left.height} eyes but {source} gives "
-                f"{width}x{height} (side-by-side {2 * width}x{height})"
-            )
-        geometry = build_geometry(
-            zed.left,
-            zed.right,
-            zed.T_right_left,
-            rectify="on",
-            size=config.size,
-            alpha=config.alpha,
-            kitti_size=config.kitti_size,
-        )
-        calib = geometry.kitti_calib()
+        zed = ZedStereoSource(capture, stereos, section, conf, config, stop)
         if existing:
             return Zed2KittiResult(
-                sequence_dir(out, config.seq), 0, geometry, section, "exists", 0.0, skipped=True
+                sequence_dir(out, config.seq), 0, zed.geometry, zed.section, "exists", 0.0, skipped=True
             )
-        lidar_name = config.lidar_name if config.depth == "sgbm" else None
-        stamps: list[int] = []
-        stopped_by = "end of stream"
-        started = time.monotonic()
-        next_keep = 0
-        period = None if (config.fps is None or capture.live) else round(1e9 / config.fps)
-        with stereo_output(
+        written = write_stereo(
+            zed,
             out,
-            config.seq,
-            geometry=geometry,
-            calib=calib,
+            seq=config.seq,
+            command="zed2kitti",
+            config=config,
+            inputs=inputs,
             depth=config.depth,
             max_depth_m=config.max_depth_m,
             workers=config.workers,
-            lidar_name=lidar_name,
+            lidar_name=config.lidar_name if config.depth == "sgbm" else None,
             rerun=rerun,
             force=force,
-            command="zed2kitti",
-            source=source,
-        ) as (writer, pipeline, _rrd):
-            with pipeline:
-                item: tuple[int, NDArray[np.uint8], NDArray[np.uint8]] | None = first
-                while item is not None:
-                    t_ns, left, right = item
-                    if period is None or t_ns >= next_keep:
-                        if period is not None:
-                            next_keep = t_ns + period - period // 10
-                        frame = (left, right, None)
-                        time_s = (t_ns - (stamps[0] if stamps else t_ns)) / 1e9
-                        pipeline.submit(len(stamps), lambda frame=frame: frame, time_s)  # type: ignore[misc]
-                        stamps.append(t_ns)
-                        if progress is not None:
-                            progress(len(stamps), time.monotonic() - started)
-                    if config.frames is not None and len(stamps) >= config.frames:
-                        stopped_by = "--frames"
-                        break
-                    if config.duration_s is not None and (t_ns - stamps[0]) / 1e9 >= config.duration_s:
-                        stopped_by = "--duration"
-                        break
-                    if stop is not None and stop.is_set():
-                        stopped_by = "Ctrl-C"
-                        break
-                    item = capture.read()
-                pipeline.close()
-            elapsed = time.monotonic() - started
-            times = (np.asarray(stamps, dtype=np.int64) - stamps[0]) / 1e9
-            # A live capture ends wherever it is stopped; a video file stopped by Ctrl-C lacks its rest.
-            complete = capture.live or stopped_by != "Ctrl-C"
-            seq_dir = writer.commit(
-                complete=complete,
-                calib=calib,
-                times_s=times,
-                poses=None,
-                command="zed2kitti",
-                config=config,
-                inputs=inputs,
-                resolution=section,
-                geometry=geometry.describe(),
-                tr_source="virtual velodyne (x fwd, y left, z up)",
-                pseudo_lidar={
-                    "source": "sgbm",
-                    "folder": f"sequences_{lidar_name}_lidar",
-                    "convention": PSEUDO_LIDAR_CONVENTION,
-                }
-                if lidar_name
-                else None,
-                stopped_by=stopped_by,
-                interrupted=stopped_by == "Ctrl-C",
-                live=capture.live,
-            )
-    return Zed2KittiResult(seq_dir, len(stamps), geometry, section, stopped_by, elapsed, complete=complete)
+            on_pair=None if progress is None else lambda n: progress(n, time.monotonic() - zed.started),
+        )
+    return Zed2KittiResult(
+        written.sequence_dir,
+        len(written.stamps_ns),
+        zed.geometry,
+        zed.section,
+        zed.stopped_by,
+        zed.elapsed_s,
+        complete=written.end.complete,
+    )
