@@ -1,18 +1,27 @@
 """The Ray executor on a local Ray (2 CPUs, no dashboard): the same bytes as inline, a worker's
-error reported as the one error line of its sequence."""
+error reported as the one error line of its sequence, a Ray worker killed mid-frame retried."""
 
 from __future__ import annotations
 
+import os
+import signal
+import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from converters.folder_source import open_sequence
+from converters.voxelize import VoxelizeResult, convert_sequence
+from occ_ingest.executor_ray import RayExecutor
+from occ_ingest.executors import InlineExecutor
 from occ_ingest.formats.scan import write_scan
 from tests.conftest import REPO
 from tests.pipeline.test_multi_seq import make_root
 from tests.pipeline.test_voxelize_cli import FAST, contents
+from tests.stu.test_resume import CONFIG, N_SCANS, make_sequence, no_temporary_files
 
 RunCli = Callable[..., tuple[int, str, str]]
 
@@ -49,3 +58,43 @@ def test_an_error_in_a_ray_task_is_one_line(local_ray: None, run_cli: RunCli, tm
         f"error: sequence 02: {scan}: no finite points"
     ], err
     assert (tmp_path / "out" / "00" / "manifest.json").exists()
+
+
+def ray_workers_computing_a_frame() -> list[int]:
+    """Pids of the Ray worker processes running a frame task (Ray titles them ``ray::_call``)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and (entry / "cmdline").read_bytes().startswith(b"ray::_call"):
+                pids.append(int(entry.name))
+        except OSError:  # the process ended while we looked
+            continue
+    return pids
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="finds Ray workers through /proc")
+def test_a_ray_worker_killed_mid_frame_is_retried(local_ray: None, tmp_path: Path) -> None:
+    make_sequence(tmp_path / "in")
+    source = open_sequence(tmp_path / "in", "5")
+    convert_sequence(source, tmp_path / "calm", CONFIG, InlineExecutor())
+    results: list[VoxelizeResult] = []
+    run = threading.Thread(
+        target=lambda: results.append(convert_sequence(source, tmp_path / "killed", CONFIG, RayExecutor(2)))
+    )
+    run.start()
+    killed = None
+    deadline = time.monotonic() + 30
+    while killed is None and run.is_alive() and time.monotonic() < deadline:
+        computing = ray_workers_computing_a_frame()
+        if computing:
+            os.kill(computing[0], signal.SIGKILL)
+            killed = computing[0]
+        time.sleep(0.005)
+    run.join(60)
+    assert killed is not None, "no Ray worker seen computing a frame"
+    # One run, every frame written: the killed worker's task was retried (max_retries).
+    assert results and results[0].written == N_SCANS
+    calm = {k: v for k, v in contents(tmp_path / "calm").items() if not k.endswith("manifest.json")}
+    killed_run = contents(tmp_path / "killed")
+    assert {k: killed_run[k] for k in calm} == calm
+    no_temporary_files(tmp_path / "killed")
