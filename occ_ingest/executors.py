@@ -83,27 +83,39 @@ def _ordered_window(
     pending: deque[tuple[J, Future[R]]] = deque()
     restarts = 0
 
-    def next_result() -> R:
+    def restart_pool(err: BrokenExecutor) -> None:
+        """A new pool, and every job not yet returned submitted to it again, in order."""
         nonlocal submit, restarts
+        if restart is None or restarts >= MAX_RESTARTS:
+            raise WorkerError(f"a worker process died while computing a frame ({err})") from err
+        restarts += 1
+        submit = restart()
+        for _ in range(len(pending)):
+            job, _ = pending.popleft()
+            pending.append((job, submit(job)))
+
+    def submit_job(job: J) -> Future[R]:
+        # A worker that died between jobs breaks the pool before the next submit.
+        try:
+            return submit(job)
+        except BrokenExecutor as err:
+            restart_pool(err)
+            return submit(job)
+
+    def next_result() -> R:
         while True:
-            job, future = pending[0]
+            _, future = pending[0]
             try:
                 result = future.result()
             except BrokenExecutor as err:
-                if restart is None or restarts >= MAX_RESTARTS:
-                    raise WorkerError(f"a worker process died while computing a frame ({err})") from err
-                restarts += 1
-                submit = restart()
-                for _ in range(len(pending)):
-                    job, _ = pending.popleft()
-                    pending.append((job, submit(job)))
+                restart_pool(err)
                 continue
             pending.popleft()
             return result
 
     try:
         for job in jobs:  # consumed lazily: a job is made only when a slot frees
-            pending.append((job, submit(job)))
+            pending.append((job, submit_job(job)))
             if len(pending) >= 2 * workers:
                 yield next_result()
         while pending:
