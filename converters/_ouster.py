@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest.errors import DependencyError, FormatError, InputError
+from occ_ingest.textio import read_text
 
 INSTALL_HINT = "pip install 'occ-ingest[ouster]' (ouster-sdk>=1.0,<2)"
 _COLUMN_VALID = 0x1  # bit 0 of a column's status: the column was received
@@ -145,7 +146,7 @@ class Recording:
 
         kwargs: dict[str, Any] = {"index": True}
         if meta is not None:
-            parse_metadata(meta.read_text(errors="replace"), str(meta))  # a clearer error than the SDK's
+            parse_metadata(read_text(meta, "Ouster sensor metadata JSON"), str(meta))  # clearer than the SDK
             kwargs["meta"] = [str(meta)]
         try:
             source = open_source(str(path), **kwargs)

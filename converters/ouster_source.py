@@ -26,6 +26,7 @@ from converters.rosbag_source import BagSource, TopicSummary
 from occ_ingest.errors import FormatError, InputError
 from occ_ingest.formats.scan import read_labels, semantic_ids
 from occ_ingest.scan_source import Scan, SourceOptions
+from occ_ingest.textio import read_text
 
 PACKET_TYPE = "ouster_ros/msg/PacketMsg"
 METADATA_TYPE = "std_msgs/msg/String"
@@ -349,7 +350,9 @@ def open_ouster_bag(bag: BagSource, topic: str, options: SourceOptions) -> Ouste
     if options.meta is not None:
         if not options.meta.is_file():
             raise InputError(f"{options.meta}: sensor metadata file not found")
-        sensor = SensorModel.from_json(options.meta.read_text(), str(options.meta))
+        sensor = SensorModel.from_json(
+            read_text(options.meta, "Ouster sensor metadata JSON"), str(options.meta)
+        )
     else:
         meta_topic = topic.removesuffix("lidar_packets") + "metadata"
         known = {t.topic: t.msgtype for t in bag.topics()}

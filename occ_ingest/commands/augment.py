@@ -28,6 +28,7 @@ import typer
 from numpy.typing import NDArray
 
 from occ_ingest.errors import ConfigError, FormatError, InputError, OutputExistsError
+from occ_ingest.textio import read_text
 
 DEFAULT_STEP_SCALE = 2.0
 DEFAULT_SAMPLES = 2000
@@ -245,10 +246,7 @@ def read_rows(path: Path) -> list[AugmentRow]:
     mask, depth, depth_edited`` and optional ``class, depth_kind, method``; relative paths are taken
     from the batch file's folder."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: file not found") from err
+    text = read_text(path, "batch file (CSV or JSON)")
     if path.suffix.lower() == ".json":
         try:
             records = json.loads(text)
@@ -739,7 +737,10 @@ def augment(
     ] = None,
     label_map: Annotated[
         str | None,
-        typer.Option("--label-map", help="occood, stu or FILE.yaml (default: the dataset's, else occood)."),
+        typer.Option(
+            "--label-map",
+            help="occood, stu, semantic-kitti or FILE.yaml (default: the dataset's, else occood).",
+        ),
     ] = None,
     future: Annotated[
         int | None,
