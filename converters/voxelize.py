@@ -21,7 +21,8 @@ import contextlib
 import dataclasses
 import threading
 import time
-from collections.abc import Callable, Collection, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -32,7 +33,7 @@ from numpy.typing import NDArray
 from calib.kitti import KittiCalib, write_calib
 from occ_ingest import atomic, imagecodec
 from occ_ingest.aggregation import ScanFilter, VoxelVote
-from occ_ingest.errors import ConfigError, FormatError, InputError
+from occ_ingest.errors import ConfigError, FormatError, InputError, OccIngestError
 from occ_ingest.executors import Executor
 from occ_ingest.formats.poses import write_poses
 from occ_ingest.formats.times import write_times
@@ -516,6 +517,191 @@ def _count_nonfinite(source: ScanSource, index: int) -> int:
     return len(points) - int(np.count_nonzero(finite_rows(points)))
 
 
+class SequenceRun:
+    """One sequence's conversion in steps, so that an executor can compute the frames of several
+    sequences side by side (:func:`run` for one, :func:`run_sequences` for several).
+
+    Construction does the steps before the frames (the input, the resume check, calibration, poses
+    and times, the first manifest). The caller then computes :attr:`worker` over
+    :attr:`to_compute` and hands the outcomes, in that order, to :meth:`consume`, which writes
+    every frame in frame order; :meth:`finish` writes the sequence files and the complete manifest.
+
+    Args:
+        source: the scans (``converters.sources``).
+        sink: the output sequence's layout (:meth:`VaaStuLayout.create`).
+        config: resolved options.
+        force: redo frames that exist, and overwrite output made with another config.
+        progress: called as (stage, done, total) while working.
+        recorder: optional viewer recorder with ``log_voxel_frame`` (``--rerun``).
+        command: the command recorded in the manifest.
+    """
+
+    def __init__(
+        self,
+        source: ScanSource,
+        sink: VaaStuLayout,
+        config: VoxelizeConfig,
+        *,
+        force: bool = False,
+        progress: ProgressCallback | None = None,
+        recorder: RerunRecorder | None = None,
+        command: str = "occ-ingest stu",
+    ) -> None:
+        if sink.grid != config.grid:
+            raise ConfigError(
+                f"{sink.seq_dir}: the output layout's grid {sink.grid} differs from the config's"
+            )
+        self.source, self.sink, self.config = source, sink, config
+        self.force, self.progress, self.recorder, self.command = force, progress, recorder, command
+        # 1. The input and whether an earlier run of the same config is resumed.
+        self.label_map = load_label_map(config.label_map)
+        n_scans = len(source)
+        jobs = plan(source, config)  # a --frames range selecting nothing fails before anything is read
+        self.inputs = source.describe()
+        self.manifest_config = {"config": config, "inputs": self.inputs}
+        self.resume = sink.resume_check(config_digest(self.manifest_config), force) and not force
+        # 2. The frames and their windows; resuming, those an interrupted run wrote completely are kept.
+        if self.resume:
+            jobs = plan(source, config, kept={job.frame for job in jobs if sink.is_complete(job.frame)})
+        self.jobs = jobs
+        self.n_needed = min(n_scans, jobs[-1].frame + config.future + 1)
+        # 3. Calibration, poses and times.
+        self.notes: list[str] = []
+        self.calib = output_calib(source, config, self.notes)
+        self.timer = StageTimer()
+        with self.timer("odometry"):
+            self.poses, self.pose_source, motions = load_or_estimate_poses(
+                source, config, self.n_needed, lambda i: self._report("odometry", i + 1, self.n_needed)
+            )
+        self.deskewed = motions is not None
+        if self.deskewed:
+            self.notes.append(
+                "deskewed: each kiss-icp pose is the sensor's at its scan's last point, and the scan's "
+                "points were moved to that instant with kiss-icp's motion"
+            )
+        self.times = source.times() if isinstance(source, HasTimes) else None
+        self.jumps = implausible_steps(
+            self.poses,
+            None if self.times is None else self.times[: len(self.poses)],
+            config.odometry.max_speed,
+        )
+        self.images = _FrontImages(source, sink, config.camera)
+        if not self.resume:
+            # Record the config before the first frame, so that an interrupted run resumes (not refused).
+            # Its config_digest is that of {"config", "inputs"}: the digest resumes compare against.
+            write_manifest(
+                sink.manifest_path,
+                command=command,
+                config=self.manifest_config,
+                inputs=self.inputs,
+                complete=False,
+            )
+        self.worker = FrameWorker(source, self.poses, config, motions)
+        self.to_compute = [job for job in jobs if not job.kept]
+        self.stats: list[FrameStats] = []
+        self.skipped_unlabelled: list[int] = []
+        self.nonfinite: dict[int, int] = {}
+        self.written = self.reused = 0
+
+    def _report(self, stage: str, done: int, total: int) -> None:
+        if self.progress is not None:
+            self.progress(stage, done, total)
+
+    def consume(self, outcomes: Iterator[FrameOutcome]) -> None:
+        """4. Write every frame in frame order: the kept ones from their files, the computed ones
+        from ``outcomes`` (those of :attr:`worker` over :attr:`to_compute`, in that order)."""
+        sink, timer = self.sink, self.timer
+        for done, job in enumerate(self.jobs):
+            if job.kept:
+                self.stats.append(_stats_from_files(sink, job, len(self.source.scan(job.frame))))
+                self.images.write(job.frame, False)  # an interrupted run may have stopped before the image
+                self.reused += 1
+                self._report("voxelize", done + 1, len(self.jobs))
+                continue
+            outcome = next(outcomes)
+            timer.add(outcome.seconds)
+            self.nonfinite.update(outcome.nonfinite)
+            if outcome.grids is None:
+                self.skipped_unlabelled.append(job.frame)
+                self._report("voxelize", done + 1, len(self.jobs))
+                continue
+            with timer("write"):
+                sink.write_frame(job.frame, outcome.grids, self.label_map)
+            self.written += 1
+            _, labels, occluded, invalid = outcome.grids
+            self.stats.append(
+                FrameStats(
+                    frame=job.frame,
+                    scans=len(job.window),
+                    points=outcome.points,
+                    occupied=int(np.count_nonzero(labels)),
+                    anomaly=int(np.count_nonzero(labels == ANOMALY_RAW_ID)),
+                    invalid=int(np.count_nonzero(invalid)),
+                )
+            )
+            with timer("images"):
+                image = self.images.write(job.frame, self.force)
+            if self.recorder is not None:
+                time_s = None if self.times is None else float(self.times[job.frame] - self.times[0])
+                self.recorder.log_voxel_frame(
+                    job.frame,
+                    labels,
+                    invalid,
+                    occluded,
+                    self.poses[job.frame],
+                    image=image,
+                    calib=self.calib,
+                    time_s=time_s,
+                )
+            self._report("voxelize", done + 1, len(self.jobs))
+
+    def finish(self) -> VoxelizeResult:
+        """5. Sequence files and the complete manifest (after :meth:`consume`)."""
+        sink, poses = self.sink, self.poses
+        nonfinite_total = sum(
+            self.nonfinite[i] if i in self.nonfinite else _count_nonfinite(self.source, i)
+            for i in range(self.n_needed)
+        )
+        if (
+            self.written
+            or not self.resume
+            or (read_manifest(sink.manifest_path) or {}).get("complete") is False
+        ):
+            write_calib(sink.seq_dir / "calib.txt", self.calib)
+            Tr = self.calib.T_cam_lidar
+            write_poses(sink.seq_dir / "poses.txt", Tr @ poses @ np.linalg.inv(Tr))
+            if self.times is not None:
+                write_times(sink.seq_dir / "times.txt", self.times[: len(poses)])
+            write_manifest(
+                sink.manifest_path,
+                command=self.command,
+                config=self.manifest_config,
+                inputs=self.inputs,
+                complete=True,
+                label_map=self.label_map.name,
+                pose_source=self.pose_source,
+                deskewed=self.deskewed,
+                poses_written=len(poses),
+                notes=self.notes,
+                pose_jumps=[dataclasses.asdict(j) for j in self.jumps],
+                nonfinite_points_dropped=nonfinite_total,
+                frames_skipped_unlabelled=self.skipped_unlabelled,
+                frames=[dataclasses.asdict(s) for s in self.stats],
+                seconds_per_stage={k: round(v, 3) for k, v in self.timer.seconds.items()},
+            )
+        return VoxelizeResult(
+            out_dir=sink.seq_dir,
+            frames=self.stats,
+            written=self.written,
+            reused=self.reused,
+            skipped_unlabelled=self.skipped_unlabelled,
+            pose_jumps=self.jumps,
+            nonfinite_points=nonfinite_total,
+            notes=self.notes,
+            seconds=dict(self.timer.seconds),
+        )
+
+
 def run(
     source: ScanSource,
     sink: VaaStuLayout,
@@ -527,149 +713,130 @@ def run(
     recorder: RerunRecorder | None = None,
     command: str = "occ-ingest stu",
 ) -> VoxelizeResult:
-    """Voxelize ``source`` into ``sink``.
-
-    Args:
-        source: the scans (``converters.sources``).
-        sink: the output sequence's layout (:meth:`VaaStuLayout.create`).
-        config: resolved options.
-        executor: where frames are computed (``occ_ingest.executors``).
-        force: redo frames that exist, and overwrite output made with another config.
-        progress: called as (stage, done, total) while working.
-        recorder: optional viewer recorder with ``log_voxel_frame`` (``--rerun``).
-        command: the command recorded in the manifest.
-    """
-    if sink.grid != config.grid:
-        raise ConfigError(f"{sink.seq_dir}: the output layout's grid {sink.grid} differs from the config's")
-
-    def report(stage: str, done: int, total: int) -> None:
-        if progress is not None:
-            progress(stage, done, total)
-
-    # 1. The input and whether an earlier run of the same config is resumed.
-    label_map = load_label_map(config.label_map)
-    n_scans = len(source)
-    jobs = plan(source, config)  # a --frames range selecting nothing fails before anything is read
-    inputs = source.describe()
-    manifest_config = {"config": config, "inputs": inputs}
-    resume = sink.resume_check(config_digest(manifest_config), force) and not force
-    # 2. The frames and their windows; resuming, those an interrupted run wrote completely are kept.
-    if resume:
-        jobs = plan(source, config, kept={job.frame for job in jobs if sink.is_complete(job.frame)})
-    n_needed = min(n_scans, jobs[-1].frame + config.future + 1)
-    # 3. Calibration, poses and times.
-    notes: list[str] = []
-    calib = output_calib(source, config, notes)
-    timer = StageTimer()
-    with timer("odometry"):
-        poses, pose_source, motions = load_or_estimate_poses(
-            source, config, n_needed, lambda i: report("odometry", i + 1, n_needed)
-        )
-    if motions is not None:
-        notes.append(
-            "deskewed: each kiss-icp pose is the sensor's at its scan's last point, and the scan's "
-            "points were moved to that instant with kiss-icp's motion"
-        )
-    times = source.times() if isinstance(source, HasTimes) else None
-    jumps = implausible_steps(
-        poses, None if times is None else times[: len(poses)], config.odometry.max_speed
+    """Voxelize ``source`` into ``sink``, its frames computed by ``executor``
+    (``occ_ingest.executors``; the other arguments: :class:`SequenceRun`)."""
+    conversion = SequenceRun(
+        source, sink, config, force=force, progress=progress, recorder=recorder, command=command
     )
-    images = _FrontImages(source, sink, config.camera)
-    if not resume:
-        # Record the config before the first frame, so that an interrupted run resumes (not refused).
-        # Its config_digest is that of {"config", "inputs"}: the digest resumes compare against.
-        write_manifest(
-            sink.manifest_path, command=command, config=manifest_config, inputs=inputs, complete=False
-        )
-    # 4. The frames: computed by the executor, written here in frame order.
-    stats: list[FrameStats] = []
-    skipped_unlabelled: list[int] = []
-    nonfinite: dict[int, int] = {}
-    written = reused = 0
-    worker = FrameWorker(source, poses, config, motions)
-    outcomes = executor.map_ordered(worker, [job for job in jobs if not job.kept])
+    outcomes = executor.map_ordered(conversion.worker, conversion.to_compute)
     with contextlib.closing(outcomes):
-        for done, job in enumerate(jobs):
-            if job.kept:
-                stats.append(_stats_from_files(sink, job, len(source.scan(job.frame))))
-                images.write(job.frame, False)  # an interrupted run may have stopped before the image
-                reused += 1
-                report("voxelize", done + 1, len(jobs))
+        conversion.consume(outcomes)
+    return conversion.finish()
+
+
+class IsolatedFrames:
+    """A sequence's :class:`FrameWorker` that returns a frame's input error instead of raising it
+    (in a stream of several sequences' frames, one bad sequence must not end the stream)."""
+
+    def __init__(self, worker: FrameWorker) -> None:
+        self.worker = worker
+
+    def __call__(self, job: FrameJob) -> FrameOutcome | OccIngestError:
+        try:
+            return self.worker(job)
+        except OccIngestError as err:
+            return err
+
+
+def _in_background(fn: Callable[[], SequenceRun]) -> Future[SequenceRun]:
+    """``fn()`` in a daemon thread (Ctrl-C does not wait for a sequence's odometry to end: the
+    output lock goes with the process, and the next run removes what the thread left)."""
+    future: Future[SequenceRun] = Future()
+
+    def target() -> None:
+        try:
+            future.set_result(fn())
+        except BaseException as err:  # handed to the caller, who raises it
+            future.set_exception(err)
+
+    threading.Thread(target=target, name="occ-ingest-prepare", daemon=True).start()
+    return future
+
+
+SequenceOpener = Callable[[contextlib.ExitStack], SequenceRun]
+
+
+def run_sequences(
+    openers: Sequence[SequenceOpener], executor: Executor
+) -> Iterator[tuple[int, VoxelizeResult | OccIngestError, float]]:
+    """Convert several sequences through one executor, their frames side by side.
+
+    ``openers[k](stack)`` makes sequence k's :class:`SequenceRun` (what it holds for the
+    sequence's duration, e.g. the output lock, goes on ``stack``, closed when the sequence ends).
+    Sequence k+1 is prepared in the background (its poses estimated) while the frames of k compute,
+    and its frames follow k's in the one stream of tasks, so workers do not idle at a sequence's
+    end. A sequence that fails (bad input while preparing, computing or writing it) fails alone.
+    Yields (k, result or error, seconds from its preparation to its end), in sequence order.
+    """
+    n = len(openers)
+    stacks = [contextlib.ExitStack() for _ in range(n)]
+    started = [0.0] * n
+    prepared: dict[int, Future[SequenceRun]] = {}
+    submitted, received = [0] * n, [0] * n
+    failed: set[int] = set()
+
+    def prepare(k: int) -> None:
+        if k < n and k not in prepared:
+            started[k] = time.perf_counter()
+            prepared[k] = _in_background(lambda: openers[k](stacks[k]))
+
+    def conversion(k: int) -> SequenceRun | OccIngestError:
+        prepare(k)
+        try:
+            return prepared[k].result()
+        except OccIngestError as err:
+            return err
+
+    def tasks() -> Iterator[tuple[IsolatedFrames, FrameJob]]:
+        for k in range(n):
+            sequence = conversion(k)
+            prepare(k + 1)  # while the frames of k compute
+            if isinstance(sequence, OccIngestError):
                 continue
-            outcome = next(outcomes)
-            timer.add(outcome.seconds)
-            nonfinite.update(outcome.nonfinite)
-            if outcome.grids is None:
-                skipped_unlabelled.append(job.frame)
-                report("voxelize", done + 1, len(jobs))
-                continue
-            with timer("write"):
-                sink.write_frame(job.frame, outcome.grids, label_map)
-            written += 1
-            _, labels, occluded, invalid = outcome.grids
-            stats.append(
-                FrameStats(
-                    frame=job.frame,
-                    scans=len(job.window),
-                    points=outcome.points,
-                    occupied=int(np.count_nonzero(labels)),
-                    anomaly=int(np.count_nonzero(labels == ANOMALY_RAW_ID)),
-                    invalid=int(np.count_nonzero(invalid)),
-                )
-            )
-            with timer("images"):
-                image = images.write(job.frame, force)
-            if recorder is not None:
-                time_s = None if times is None else float(times[job.frame] - times[0])
-                recorder.log_voxel_frame(
-                    job.frame,
-                    labels,
-                    invalid,
-                    occluded,
-                    poses[job.frame],
-                    image=image,
-                    calib=calib,
-                    time_s=time_s,
-                )
-            report("voxelize", done + 1, len(jobs))
-    # 5. Sequence files and the complete manifest.
-    nonfinite_total = sum(
-        nonfinite[i] if i in nonfinite else _count_nonfinite(source, i) for i in range(n_needed)
-    )
-    if written or not resume or (read_manifest(sink.manifest_path) or {}).get("complete") is False:
-        write_calib(sink.seq_dir / "calib.txt", calib)
-        Tr = calib.T_cam_lidar
-        write_poses(sink.seq_dir / "poses.txt", Tr @ poses @ np.linalg.inv(Tr))
-        if times is not None:
-            write_times(sink.seq_dir / "times.txt", times[: len(poses)])
-        write_manifest(
-            sink.manifest_path,
-            command=command,
-            config=manifest_config,
-            inputs=inputs,
-            complete=True,
-            label_map=label_map.name,
-            pose_source=pose_source,
-            deskewed=motions is not None,
-            poses_written=len(poses),
-            notes=notes,
-            pose_jumps=[dataclasses.asdict(j) for j in jumps],
-            nonfinite_points_dropped=nonfinite_total,
-            frames_skipped_unlabelled=skipped_unlabelled,
-            frames=[dataclasses.asdict(s) for s in stats],
-            seconds_per_stage={k: round(v, 3) for k, v in timer.seconds.items()},
-        )
-    return VoxelizeResult(
-        out_dir=sink.seq_dir,
-        frames=stats,
-        written=written,
-        reused=reused,
-        skipped_unlabelled=skipped_unlabelled,
-        pose_jumps=jumps,
-        nonfinite_points=nonfinite_total,
-        notes=notes,
-        seconds=dict(timer.seconds),
-    )
+            frames = IsolatedFrames(sequence.worker)
+            for job in sequence.to_compute:
+                if k in failed:
+                    break
+                submitted[k] += 1
+                yield frames, job
+
+    stream = executor.map_tasks(tasks())
+
+    executor_failure: list[OccIngestError] = []
+
+    def outcomes(k: int) -> Iterator[FrameOutcome]:
+        while True:
+            try:
+                outcome = next(stream)
+            except OccIngestError as err:  # the executor's own (its workers kept dying): the run's end
+                executor_failure.append(err)
+                raise
+            received[k] += 1
+            if isinstance(outcome, OccIngestError):
+                raise outcome
+            yield outcome
+
+    try:
+        with contextlib.closing(stream):
+            for k in range(n):
+                sequence = conversion(k)
+                try:
+                    if isinstance(sequence, OccIngestError):
+                        raise sequence
+                    sequence.consume(outcomes(k))
+                    result: VoxelizeResult | OccIngestError = sequence.finish()
+                except OccIngestError as err:
+                    if executor_failure:
+                        raise
+                    failed.add(k)
+                    for _ in range(submitted[k] - received[k]):  # its frames still in flight
+                        next(stream)
+                    result = err
+                stacks[k].close()
+                yield k, result, time.perf_counter() - started[k]
+    finally:
+        for stack in stacks:
+            stack.close()
 
 
 def convert_sequence(

@@ -49,21 +49,25 @@ class ExecutionConfig:
             raise ConfigError(f"address is for the ray executor, not {self.executor}")
 
 
-def make_executor(config: ExecutionConfig, n_jobs: int | None = None) -> Executor:
-    """The executor of ``config`` (``n_jobs``: how many jobs there are, to not start idle workers)."""
+def make_executor(
+    config: ExecutionConfig, n_jobs: int | None = None, preload: tuple[str, ...] = ()
+) -> Executor:
+    """The executor of ``config`` (``n_jobs``: how many jobs there are, to not start idle workers;
+    ``preload``: modules process and Ray workers import as they start, while the caller prepares
+    the jobs: the workers are started now)."""
     if config.executor == "inline":
         return InlineExecutor()
     if config.executor == "ray":
         from occ_ingest.executor_ray import RayExecutor
 
-        return RayExecutor(config.jobs, config.address)
+        return RayExecutor(config.jobs, config.address, preload)
     workers = config.jobs or available_cores()
     if config.executor == "auto" and config.jobs is None:
         workers = min(workers, MAX_AUTO_WORKERS)
     if n_jobs is not None:
         workers = max(1, min(workers, n_jobs))
     if config.executor == "processes":
-        return ProcessExecutor(workers)
+        return ProcessExecutor(workers, preload)
     if config.executor == "auto" and workers == 1:
         return InlineExecutor()
     return ThreadExecutor(workers)

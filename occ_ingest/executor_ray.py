@@ -1,30 +1,27 @@
 """The Ray executor: each output frame a Ray task, on a local Ray or a cluster.
 
-The only module that imports ``ray`` (an optional extra: ``pip install "occ-ingest[ray]"``). The
-frame function (source paths, poses, config) goes to the object store once; each Ray worker process
-fetches it on its first task and keeps it (with its window of read scans) for the run's later tasks,
-so a worker reads the scans of its frames from the paths it is given (a shared filesystem on a
-cluster). Tasks are retried when their worker dies (``max_retries``): a lost node costs its frames
-only; results come back in frame order and are written by the caller.
+The only module that imports ``ray`` (an optional extra: ``pip install "occ-ingest[ray]"``). Each
+frame function (one per sequence: source paths, poses, config) goes to the object store once; each
+Ray worker process fetches it on its first task and keeps it (with its window of read scans) for
+that sequence's later tasks, so a worker reads the scans of its frames from the paths it is given
+(a shared filesystem on a cluster). Tasks are retried when their worker dies (``max_retries``): a
+lost node costs its frames only; results come back in frame order and are written by the caller.
 """
 
 from __future__ import annotations
 
-import uuid
 from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
 from occ_ingest.errors import DependencyError
-from occ_ingest.executors import _ordered_window
+from occ_ingest.executors import FunctionKeys, _OneFunction, _ordered_window, preload, worker_functions
 
 J = TypeVar("J")
 R = TypeVar("R")
 TASK_RETRIES = 3
 INSTALL_HINT = 'the ray executor needs Ray: pip install "occ-ingest[ray]"'
-
-_current: dict[str, Any] = {}  # in a Ray worker: the frame function of the run in progress, by run key
 
 
 def _ray() -> Any:
@@ -36,22 +33,28 @@ def _ray() -> Any:
 
 
 def _call(key: str, fn_holder: list[Any], job: Any) -> Any:
-    """Run ``job`` with the run's frame function (fetched once per worker process and run)."""
-    if key not in _current:
-        _current.clear()  # the previous run's function and scans
-        _current[key] = _ray().get(fn_holder[0])
-    return _current[key](job)
+    """Run ``job`` with the function of ``key`` (fetched from the object store once per worker
+    process; in a list, so that Ray passes the reference rather than the function)."""
+    return worker_functions.get(key, lambda: _ray().get(fn_holder[0]))(job)
 
 
-class RayExecutor:
-    """Frames as Ray tasks (``workers``: None = twice the cluster's CPUs in flight)."""
+class RayExecutor(_OneFunction):
+    """Frames as Ray tasks (``workers``: None = twice the cluster's CPUs in flight).
+
+    ``preload``: modules each Ray worker imports as soon as Ray is up (a warm-up task per CPU)."""
 
     name = "ray"
 
-    def __init__(self, workers: int | None = None, address: str | None = None) -> None:
+    def __init__(
+        self, workers: int | None = None, address: str | None = None, preload: tuple[str, ...] = ()
+    ) -> None:
         self.address = address
+        self.preload = preload
         self._workers = workers
         self.ray = _ray()
+        self._warm_up: list[Any] = []  # the warm-up tasks' references (kept until the run's end)
+        if preload:  # start Ray now: the workers import while the caller prepares the jobs
+            self._connect()
 
     @property
     def workers(self) -> int:
@@ -69,18 +72,21 @@ class RayExecutor:
         else:  # a cluster: occ-ingest is installed on every node
             local = {}
         self.ray.init(address=self.address, include_dashboard=False, log_to_driver=False, **local)
+        if self.preload:
+            warm_up = self.ray.remote(num_cpus=1)(preload)
+            self._warm_up = [warm_up.remote(self.preload) for _ in range(self.workers)]
 
-    def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
+    def map_tasks(self, tasks: Iterable[tuple[Callable[[J], R], J]]) -> Generator[R, None, None]:
         self._connect()
         remote = self.ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_call)
-        key, holder = uuid.uuid4().hex, [self.ray.put(fn)]  # in a list: passed as a reference
+        keys = FunctionKeys(lambda fn: [self.ray.put(fn)])  # in a list: passed as a reference
 
-        def submit(job: J) -> Future[R]:
-            future: Future[R] = remote.remote(key, holder, job).future()
+        def submit(task: tuple[Callable[[J], R], J]) -> Future[R]:
+            future: Future[R] = remote.remote(*keys(task[0]), task[1]).future()
             return future
 
         try:
-            yield from _ordered_window(submit, jobs, self.workers)
+            yield from _ordered_window(submit, tasks, self.workers)
         except self.ray.exceptions.RayTaskError as err:  # the task's own error, not Ray's wrapper
             cause = err.cause
             if isinstance(cause, Exception):

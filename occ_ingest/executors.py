@@ -1,37 +1,45 @@
-"""Executors: run a function over jobs and yield the results in job order.
+"""Executors: run functions over jobs and yield the results in job order.
 
-The pipeline hands every output frame to ``executor.map_ordered(fn, jobs)``. Results come back in
-the order of ``jobs`` whatever the order they finish in, so outputs never depend on the executor.
-At most ``2 * workers`` jobs are in flight: frames differ in cost (fewer future scans near the end),
-and with twice as many started as workers a worker that finishes early takes the next frame while
-an older one still runs; the bound also bounds memory (one frame's window and grids per job).
+The pipeline hands its output frames to ``executor.map_tasks(tasks)``, each task a ``(fn, job)``
+pair: the frames of several sequences (each its own ``fn``) stream through one pool side by side.
+Results come back in the order of the tasks whatever the order they finish in, so outputs never
+depend on the executor. At most ``2 * workers`` tasks are in flight: frames differ in cost (fewer
+future scans near the end), and with twice as many started as workers a worker that finishes early
+takes the next frame while an older one still runs; the bound also bounds memory (one frame's
+window and grids per task). ``map_ordered(fn, jobs)`` is the one-function case.
 
 - ``inline``: in the calling thread, one after the other.
 - ``threads``: a thread pool (the kernels release the GIL: numba ``nogil`` loops, numpy I/O).
-- ``processes``: a pool of spawned processes; ``fn`` is pickled once per worker (not per job), so
-  a worker keeps its own state (a window of scans) from job to job.
+- ``processes``: a pool of spawned processes; each ``fn`` is pickled once (not per job) and
+  unpickled once per worker, which keeps it (and its state, a window of read scans) from job to job
+  for the last :data:`KEPT_FUNCTIONS` functions it ran.
 """
 
 from __future__ import annotations
 
+import abc
+import importlib
 import multiprocessing
 import os
+import pickle
 import uuid
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from typing import Protocol, TypeVar
+from typing import Any, Protocol, TypeVar
 
 from occ_ingest.errors import WorkerError
 
 J = TypeVar("J")
 R = TypeVar("R")
+T = TypeVar("T")
 MAX_AUTO_WORKERS = 8  # each in-flight frame holds its own grids (~50-150 MB)
-MAX_RESTARTS = 3  # pools restarted after a worker died, per map_ordered call
+MAX_RESTARTS = 3  # pools restarted after a worker died, per map_tasks call
+KEPT_FUNCTIONS = 2  # per worker: at a sequence boundary, the ending sequence's and the next one's
 
 
 class Executor(Protocol):
-    """Runs ``fn`` over ``jobs`` and yields ``fn(job)`` in the order of ``jobs``."""
+    """Runs tasks ``(fn, job)`` and yields each ``fn(job)`` in the order of the tasks."""
 
     name: str
 
@@ -40,11 +48,28 @@ class Executor(Protocol):
         """Jobs computed at once (twice as many are in flight)."""
         ...
 
-    def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]: ...
+    def map_tasks(self, tasks: Iterable[tuple[Callable[[J], R], J]]) -> Generator[R, None, None]:
+        """``fn(job)`` of every task, in task order (``tasks`` is consumed lazily, as slots free)."""
+        ...
+
+    def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
+        """``fn(job)`` of every job, in job order."""
+        ...
 
     def close(self) -> None:
         """Release the workers (an executor serves several runs until closed)."""
         ...
+
+
+class _OneFunction(abc.ABC):
+    """``map_ordered`` as the one-function case of ``map_tasks``."""
+
+    @abc.abstractmethod
+    def map_tasks(self, tasks: Iterable[tuple[Callable[[J], R], J]]) -> Generator[R, None, None]:
+        """``fn(job)`` of every task, in task order."""
+
+    def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
+        return self.map_tasks((fn, job) for job in jobs)
 
 
 def available_cores() -> int:
@@ -52,55 +77,55 @@ def available_cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
-class InlineExecutor:
+class InlineExecutor(_OneFunction):
     """Every job in the calling thread, in order."""
 
     name = "inline"
     workers = 1
 
-    def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
-        for job in jobs:
+    def map_tasks(self, tasks: Iterable[tuple[Callable[[J], R], J]]) -> Generator[R, None, None]:
+        for fn, job in tasks:
             yield fn(job)
 
     def close(self) -> None:
         """Nothing to release."""
 
 
-Submit = Callable[[J], "Future[R]"]
+Submit = Callable[[T], "Future[R]"]
 
 
 def _ordered_window(
-    submit: Submit[J, R],
-    jobs: Iterable[J],
+    submit: Submit[T, R],
+    tasks: Iterable[T],
     workers: int,
-    restart: Callable[[], Submit[J, R]] | None = None,
+    restart: Callable[[], Submit[T, R]] | None = None,
 ) -> Generator[R, None, None]:
-    """Keep ``2 * workers`` jobs submitted; yield their results in submission order.
+    """Keep ``2 * workers`` tasks submitted; yield their results in submission order.
 
-    ``restart``: when a worker dies (the pool is broken), a new pool's submit; every job not yet
-    returned is submitted again, in order (jobs are pure: a rerun gives the same result). After
+    ``restart``: when a worker dies (the pool is broken), a new pool's submit; every task not yet
+    returned is submitted again, in order (tasks are pure: a rerun gives the same result). After
     :data:`MAX_RESTARTS` restarts the failure is raised."""
-    pending: deque[tuple[J, Future[R]]] = deque()
+    pending: deque[tuple[T, Future[R]]] = deque()
     restarts = 0
 
     def restart_pool(err: BrokenExecutor) -> None:
-        """A new pool, and every job not yet returned submitted to it again, in order."""
+        """A new pool, and every task not yet returned submitted to it again, in order."""
         nonlocal submit, restarts
         if restart is None or restarts >= MAX_RESTARTS:
             raise WorkerError(f"a worker process died while computing a frame ({err})") from err
         restarts += 1
         submit = restart()
         for _ in range(len(pending)):
-            job, _ = pending.popleft()
-            pending.append((job, submit(job)))
+            task, _ = pending.popleft()
+            pending.append((task, submit(task)))
 
-    def submit_job(job: J) -> Future[R]:
-        # A worker that died between jobs breaks the pool before the next submit.
+    def submit_task(task: T) -> Future[R]:
+        # A worker that died between tasks breaks the pool before the next submit.
         try:
-            return submit(job)
+            return submit(task)
         except BrokenExecutor as err:
             restart_pool(err)
-            return submit(job)
+            return submit(task)
 
     def next_result() -> R:
         while True:
@@ -114,8 +139,8 @@ def _ordered_window(
             return result
 
     try:
-        for job in jobs:  # consumed lazily: a job is made only when a slot frees
-            pending.append((job, submit_job(job)))
+        for task in tasks:  # consumed lazily: a task is made only when a slot frees
+            pending.append((task, submit_task(task)))
             if len(pending) >= 2 * workers:
                 yield next_result()
         while pending:
@@ -125,74 +150,114 @@ def _ordered_window(
             future.cancel()
 
 
-class ThreadExecutor:
-    """A pool of ``workers`` threads."""
+class ThreadExecutor(_OneFunction):
+    """A pool of ``workers`` threads (one pool per ``map_tasks`` call)."""
 
     name = "threads"
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
 
-    def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
+    def map_tasks(self, tasks: Iterable[tuple[Callable[[J], R], J]]) -> Generator[R, None, None]:
         with ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="occ-ingest") as pool:
             try:
-                yield from _ordered_window(lambda job: pool.submit(fn, job), jobs, self.workers)
+                yield from _ordered_window(lambda task: pool.submit(task[0], task[1]), tasks, self.workers)
             finally:
                 pool.shutdown(wait=True, cancel_futures=True)
 
     def close(self) -> None:
-        """Nothing to release (a pool lives for one run)."""
+        """Nothing to release (a pool lives for one map_tasks call)."""
 
 
-_current: dict[str, Callable[[object], object]] = {}  # in a worker: the frame function of the run
+class KeptFunctions:
+    """In a worker process: the functions it ran last, by key, at most :data:`KEPT_FUNCTIONS`
+    (each keeps its state, a window of read scans, from job to job; older ones are dropped)."""
+
+    def __init__(self) -> None:
+        self._functions: OrderedDict[str, Callable[[Any], Any]] = OrderedDict()
+
+    def get(self, key: str, load: Callable[[], Callable[[Any], Any]]) -> Callable[[Any], Any]:
+        """The function of ``key``; ``load()`` makes it the first time."""
+        if key in self._functions:
+            self._functions.move_to_end(key)
+            return self._functions[key]
+        fn = self._functions[key] = load()
+        while len(self._functions) > KEPT_FUNCTIONS:
+            self._functions.popitem(last=False)
+        return fn
 
 
-def _call(key: str, fn: Callable[[object], object], job: object) -> object:
-    """Run ``job`` with the run's function: the first one this worker received for ``key`` (it
-    keeps its state, a window of read scans, from job to job; an earlier run's is dropped)."""
-    if key not in _current:
-        _current.clear()
-        _current[key] = fn
-    return _current[key](job)
+worker_functions = KeptFunctions()
 
 
-class ProcessExecutor:
-    """A pool of ``workers`` spawned processes (``fn`` and the jobs must be picklable), started on
-    first use and kept for every later run (sequence) until :meth:`close`.
+def _call(key: str, payload: bytes, job: object) -> object:
+    """In a worker process: run ``job`` with the function pickled in ``payload`` (unpickled once
+    per worker: a source reopens its recording once, not per job)."""
+    return worker_functions.get(key, lambda: pickle.loads(payload))(job)
+
+
+def preload(modules: tuple[str, ...]) -> None:
+    """Import ``modules`` (a worker's warm-up while the caller prepares the first jobs)."""
+    for module in modules:
+        importlib.import_module(module)
+
+
+class FunctionKeys:
+    """The functions of one ``map_tasks`` call, each under its own key (``payload``: pickled
+    once, for executors that ship it)."""
+
+    def __init__(self, payload: Callable[[Callable[[Any], Any]], Any]) -> None:
+        self._payload = payload
+        self._by_id: dict[int, tuple[str, Any, Callable[[Any], Any]]] = {}
+
+    def __call__(self, fn: Callable[[Any], Any]) -> tuple[str, Any]:
+        entry = self._by_id.get(id(fn))
+        if entry is None:  # fn is kept in the entry, so its id is not reused by another object
+            entry = self._by_id[id(fn)] = (uuid.uuid4().hex, self._payload(fn), fn)
+        return entry[0], entry[1]
+
+
+class ProcessExecutor(_OneFunction):
+    """A pool of ``workers`` spawned processes (functions and jobs must be picklable), started on
+    construction and kept for every later run until :meth:`close`.
 
     Spawned rather than forked: the parent may run threads (progress display, numba's OpenMP pool),
-    which a fork would copy in an undefined state. ``fn`` travels with each job (a frame function is
-    paths, poses and the config: small next to the grids that come back); a worker keeps the first
-    copy of each run. A worker that dies (killed, out of memory) breaks the pool: a new one is
-    started and the unfinished jobs are submitted again.
+    which a fork would copy in an undefined state. ``preload``: modules each worker imports as it
+    starts, while the caller prepares the jobs. A worker that dies (killed, out of memory) breaks
+    the pool: a new one is started and the unfinished jobs are submitted again.
     """
 
     name = "processes"
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, preload: tuple[str, ...] = ()) -> None:
         self.workers = workers
+        self.preload = preload
         self.restarts = 0  # pools started again after a worker died
-        self._pool: ProcessPoolExecutor | None = None
+        self._pool: ProcessPoolExecutor | None = self._new_pool()
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+        pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+        if self.preload:
+            for _ in range(self.workers):  # on a new pool, each submit starts one more worker
+                pool.submit(preload, self.preload)
+        return pool
 
-    def map_ordered(self, fn: Callable[[J], R], jobs: Iterable[J]) -> Generator[R, None, None]:
-        key = uuid.uuid4().hex
+    def map_tasks(self, tasks: Iterable[tuple[Callable[[J], R], J]]) -> Generator[R, None, None]:
+        keys = FunctionKeys(lambda fn: pickle.dumps(fn, protocol=pickle.HIGHEST_PROTOCOL))
         if self._pool is None:
             self._pool = self._new_pool()
 
-        def submit_to(pool: ProcessPoolExecutor) -> Submit[J, R]:
-            return lambda job: pool.submit(_call, key, fn, job)  # type: ignore[arg-type]
+        def submit_to(pool: ProcessPoolExecutor) -> Submit[tuple[Callable[[J], R], J], R]:
+            return lambda task: pool.submit(_call, *keys(task[0]), task[1])  # type: ignore[arg-type]
 
-        def restart() -> Submit[J, R]:
+        def restart() -> Submit[tuple[Callable[[J], R], J], R]:
             if self._pool is not None:
                 self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = self._new_pool()
             self.restarts += 1
             return submit_to(self._pool)
 
-        yield from _ordered_window(submit_to(self._pool), jobs, self.workers, restart=restart)
+        yield from _ordered_window(submit_to(self._pool), tasks, self.workers, restart=restart)
 
     def close(self) -> None:
         """Stop the worker processes."""

@@ -25,15 +25,14 @@ if TYPE_CHECKING:
     from rich.console import Console
     from rich.progress import Progress, TaskID
 
-    from converters.voxelize import VoxelizeConfig, VoxelizeResult
+    from converters.voxelize import SequenceOpener, SequenceRun, VoxelizeConfig, VoxelizeResult
     from occ_ingest.execution import ExecutionConfig
-    from occ_ingest.executors import Executor
     from occ_ingest.scan_source import ScanSource
-    from occ_ingest.viewer import RerunRecorder
 
 PANEL_IO = "Input and output"
 PANEL_AGG = "Aggregation (defaults: the reference release config)"
 PANEL_RUN = "Execution (the output does not depend on it)"
+PRELOAD = ("converters.voxelize",)  # what process and Ray workers import while the run is prepared
 
 JobsOption = Annotated[
     int | None,
@@ -312,61 +311,62 @@ def _progress_bar(console: Console) -> Progress:
     )
 
 
-def _convert(
+def _opener(
     source: ScanSource,
     options: VoxelizeOptions,
     command: str,
     name: str,
     bar: Progress,
-    executor: Executor,
     overall: TaskID | None = None,
-) -> VoxelizeResult:
-    """One sequence, its stages as lines of ``bar`` (and its frames added to ``overall``)."""
-    from converters.voxelize import run
-    from occ_ingest import atomic
-    from occ_ingest.locking import output_lock
-    from occ_ingest.vaa_stu import VaaStuLayout
+) -> SequenceOpener:
+    """What prepares sequence ``name`` (``run_sequences``), its stages as lines of ``bar`` (and its
+    frames added to ``overall``). It holds the output lock (and the --rerun recorder) on the stack
+    it is given, and removes what killed runs left."""
 
-    config = options.config()
-    sink = VaaStuLayout.create(options.out, name, config.grid)
-    tasks: dict[str, TaskID] = {}
-    frames_done = 0
+    def open_run(stack: contextlib.ExitStack) -> SequenceRun:
+        from converters.voxelize import SequenceRun
+        from occ_ingest import atomic
+        from occ_ingest.locking import output_lock
+        from occ_ingest.vaa_stu import VaaStuLayout
 
-    def progress(stage: str, done: int, total: int) -> None:
-        nonlocal frames_done
-        if stage not in tasks:
-            tasks[stage] = bar.add_task(f"seq {name} {stage}", total=total)
-        bar.update(tasks[stage], completed=done)
-        if overall is not None and stage == "voxelize":
-            bar.advance(overall, done - frames_done)
-            frames_done = done
+        config = options.config()
+        sink = VaaStuLayout.create(options.out, name, config.grid)
+        tasks: dict[str, TaskID] = {}
+        frames_done = 0
 
-    def convert(recorder: RerunRecorder | None = None) -> VoxelizeResult:
+        def progress(stage: str, done: int, total: int) -> None:
+            nonlocal frames_done
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(f"seq {name} {stage}", total=total)
+            bar.update(tasks[stage], completed=done)
+            if overall is not None and stage == "voxelize":
+                bar.advance(overall, done - frames_done)
+                frames_done = done
+
         # One run at a time writes OUT/<seq>; the lock holder removes what killed runs left.
-        with (
-            output_lock(Path(options.out) / name),
-            option_names(),
-        ):  # plan's "frames ... selects no output frame"
-            for folder in (Path(options.out) / name, Path(options.out) / "labels" / name):
-                atomic.remove_stale_temporaries(folder)
-            return run(
+        stack.enter_context(output_lock(Path(options.out) / name))
+        for folder in (Path(options.out) / name, Path(options.out) / "labels" / name):
+            atomic.remove_stale_temporaries(folder)
+        recorder = None
+        if options.rerun is not None:
+            from occ_ingest.labelmap import load_label_map
+            from occ_ingest.viewer import RerunRecorder
+
+            recorder = stack.enter_context(
+                RerunRecorder(options.rerun, load_label_map(options.label_map), force=options.force)
+            )
+        with option_names():  # plan's "frames ... selects no output frame"
+            return SequenceRun(
                 source,
                 sink,
                 config,
-                executor,
                 force=options.force,
                 progress=progress,
                 recorder=recorder,
                 command=command,
             )
 
-    if options.rerun is None:
-        return convert()
-    from occ_ingest.labelmap import load_label_map
-    from occ_ingest.viewer import RerunRecorder
-
-    with RerunRecorder(options.rerun, load_label_map(options.label_map), force=options.force) as recorder:
-        return convert(recorder)
+    return open_run
 
 
 def _print_warnings(console: Console, result: VoxelizeResult, prefix: str = "") -> None:
@@ -388,15 +388,19 @@ def convert_with_progress(
     from rich.console import Console
     from rich.table import Table
 
+    from converters.voxelize import run_sequences
+    from occ_ingest.errors import OccIngestError
     from occ_ingest.execution import make_executor
 
     name = seq or source.name
     console = Console(stderr=True)
     started = time.perf_counter()
     config = options.config()
-    executor = make_executor(options.execution(), n_jobs=len(source) // config.stride + 1)
+    executor = make_executor(options.execution(), n_jobs=len(source) // config.stride + 1, preload=PRELOAD)
     with _progress_bar(console) as bar, contextlib.closing(executor):
-        result = _convert(source, options, command, name, bar, executor)
+        ((_, result, _),) = run_sequences([_opener(source, options, command, name, bar)], executor)
+    if isinstance(result, OccIngestError):
+        raise result
     elapsed = time.perf_counter() - started
     table = Table(title=f"{command}: sequence {name} -> {result.out_dir}")
     table.add_column("item")
@@ -476,23 +480,26 @@ def convert_sequences(
         except OccIngestError as err:
             outcomes[name].error = " ".join(str(err).split())
             console.print(f"error: sequence {name}: {outcomes[name].error}", markup=False, highlight=False)
-    from converters.voxelize import output_frames
+    from converters.voxelize import output_frames, run_sequences
 
     total = sum(len(output_frames(len(s), config.stride, config.frames)) for s in sources.values())
-    # One executor for the run: a process pool or Ray starts once, not per sequence.
-    executor = make_executor(options.execution(), n_jobs=total)
+    # One executor for the run: a process pool or Ray starts once, not per sequence, and the frames
+    # of one sequence follow the previous one's in its one stream of tasks.
+    executor = make_executor(options.execution(), n_jobs=total, preload=PRELOAD)
     with _progress_bar(console) as bar, contextlib.closing(executor):
         overall = bar.add_task(f"{len(names)} sequences: frames", total=total)
-        for name, source in sources.items():
-            started = time.perf_counter()
-            try:
-                outcomes[name].result = _convert(source, options, command, name, bar, executor, overall)
-            except OccIngestError as err:
-                outcomes[name].error = " ".join(str(err).split())
+        order = list(sources)
+        openers = [_opener(sources[name], options, command, name, bar, overall) for name in order]
+        for k, result, seconds in run_sequences(openers, executor):
+            outcome = outcomes[order[k]]
+            outcome.seconds = seconds
+            if isinstance(result, OccIngestError):
+                outcome.error = " ".join(str(result).split())
                 console.print(
-                    f"error: sequence {name}: {outcomes[name].error}", markup=False, highlight=False
+                    f"error: sequence {outcome.seq}: {outcome.error}", markup=False, highlight=False
                 )
-            outcomes[name].seconds = time.perf_counter() - started
+            else:
+                outcome.result = result
     table = Table(title=f"{command}: {len(names)} sequences -> {options.out}")
     for column in ("sequence", "written", "kept", "skipped", "anomaly voxels", "s/frame", "status"):
         table.add_column(column, justify="left" if column in ("sequence", "status") else "right")
