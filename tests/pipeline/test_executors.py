@@ -99,3 +99,43 @@ def test_ray_without_the_extra_is_one_error_line(
     assert err.strip() == 'error: the ray executor needs Ray: pip install "occ-ingest[ray]"'
     with pytest.raises(DependencyError, match=r"occ-ingest\[ray\]"):
         make_executor(ExecutionConfig(executor="ray"))
+
+
+class CallCounter:
+    """Returns how many jobs this copy of it has run (a worker's state kept from job to job)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.calls = 0
+
+    def __call__(self, job: int) -> tuple[str, int, int]:
+        self.calls += 1
+        return self.name, job, self.calls
+
+
+@pytest.mark.parametrize(
+    "executor",
+    [InlineExecutor(), ThreadExecutor(1), ProcessExecutor(1)],
+    ids=["inline", "threads", "processes"],
+)
+def test_tasks_of_two_functions_interleave_and_each_keeps_its_state(executor) -> None:  # type: ignore[no-untyped-def]
+    a, b = CallCounter("a"), CallCounter("b")
+    tasks = [(a, 0), (b, 0), (a, 1), (b, 1), (a, 2)]
+    # One worker: a process unpickles each function once and keeps both (a sequence boundary).
+    assert list(executor.map_tasks(tasks)) == [
+        ("a", 0, 1),
+        ("b", 0, 1),
+        ("a", 1, 2),
+        ("b", 1, 2),
+        ("a", 2, 3),
+    ]
+    executor.close()
+
+
+def test_a_process_worker_keeps_the_last_two_functions() -> None:
+    a, b, c = CallCounter("a"), CallCounter("b"), CallCounter("c")
+    executor = ProcessExecutor(1, preload=("json",))
+    tasks = [(a, 0), (b, 0), (c, 0), (a, 1), (c, 1)]
+    # c pushed a out: a's next job starts from a fresh copy; c is still kept.
+    assert [calls for *_, calls in executor.map_tasks(tasks)] == [1, 1, 1, 1, 2]
+    executor.close()

@@ -12,8 +12,10 @@ import pytest
 
 from occ_ingest.commands.lidar_options import parse_sequences
 from occ_ingest.errors import ConfigError
+from occ_ingest.executors import ThreadExecutor
 from tests.pipeline.test_voxelize_cli import FAST, contents
 from tests.stu.helpers import pose, ring, write_sequence
+from tests.stu.test_resume import no_temporary_files
 
 RunCli = Callable[..., tuple[int, str, str]]
 SEQUENCES = ("00", "01", "02")
@@ -86,3 +88,74 @@ def test_several_sequences_need_a_root(
     monkeypatch.delenv("STU_ROOT", raising=False)
     code, _, err = run_cli("stu", "--seq", "1,2", "--out", tmp_path / "o")
     assert code == 1 and err.strip() == "error: --seq 1,2: several sequences need --root (or $STU_ROOT)"
+
+
+class RecordingExecutor:
+    """Threads that record when the pipeline hands over each frame and when it takes its result."""
+
+    name = "recording"
+    workers = 2
+
+    def __init__(self) -> None:
+        self.events: list[tuple[str, str, int]] = []
+
+    def map_tasks(self, tasks):  # type: ignore[no-untyped-def]
+        def handed_over():  # type: ignore[no-untyped-def]
+            for fn, job in tasks:
+                self.events.append(("submit", fn.worker.source.name, job.frame))
+                yield fn, job
+
+        for outcome in ThreadExecutor(self.workers).map_tasks(handed_over()):
+            self.events.append(("result", "", outcome.frame))
+            yield outcome
+
+    def close(self) -> None:
+        pass
+
+
+def test_the_next_sequence_starts_before_the_last_one_ends(tmp_path: Path) -> None:
+    from converters.folder_source import open_sequence
+    from converters.voxelize import SequenceRun, VoxelizeConfig, run_sequences
+    from occ_ingest.vaa_stu import VaaStuLayout
+
+    root = make_root(tmp_path / "in")
+    config = VoxelizeConfig(future=2, stride=1, poses="file")
+
+    def opener(name: str):  # type: ignore[no-untyped-def]
+        return lambda stack: SequenceRun(
+            open_sequence(root, name), VaaStuLayout.create(tmp_path / "out", name, config.grid), config
+        )
+
+    executor = RecordingExecutor()
+    results = list(run_sequences([opener(name) for name in SEQUENCES], executor))
+    assert [(k, r.written) for k, r, _ in results] == [(0, 4), (1, 4), (2, 4)]  # type: ignore[union-attr]
+    events = executor.events
+    first_of_01 = events.index(("submit", "01", 0))
+    last_result_of_00 = [i for i, e in enumerate(events) if e[0] == "result"][3]
+    assert first_of_01 < last_result_of_00, events  # side by side, not one after the other
+
+
+@pytest.mark.parametrize("executor", ["threads", "processes"])
+def test_a_frame_error_in_the_middle_sequence_fails_it_alone(
+    run_cli: RunCli, tmp_path: Path, executor: str
+) -> None:
+    from occ_ingest.formats.scan import write_scan
+
+    root = make_root(tmp_path / "in")
+    scan = root / "01" / "velodyne" / "000002.bin"
+    write_scan(scan, np.full((451, 4), np.nan))  # found by the worker that gates it
+    outputs = {}
+    for name in ("inline", executor):
+        out = tmp_path / name
+        code, _, err = run_cli(
+            "voxelize", root, "--seq", "all", "--out", out, "--executor", name, "--jobs", "2", *FAST
+        )
+        assert code == 1
+        assert [line for line in err.splitlines() if line.startswith("error")] == [
+            f"error: sequence 01: {scan}: no finite points"
+        ], err
+        summary = json.loads((out / "run_summary.json").read_text())
+        assert [s["status"] for s in summary["sequences"]] == ["ok", "failed", "ok"]
+        outputs[name] = {k: v for k, v in contents(out).items() if {"00", "02"} & set(Path(k).parts)}
+        no_temporary_files(out)
+    assert outputs[executor] == outputs["inline"] and len(outputs["inline"]) > 10
