@@ -10,7 +10,9 @@ lost node costs its frames only; results come back in frame order and are writte
 
 from __future__ import annotations
 
-from collections.abc import Callable, Generator, Iterable
+import contextlib
+import os
+from collections.abc import Callable, Generator, Iterable, Iterator
 from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
@@ -30,6 +32,21 @@ def _ray() -> Any:
     except ImportError as err:
         raise DependencyError(INSTALL_HINT) from err
     return ray
+
+
+@contextlib.contextmanager
+def _environment_path(variable: str, folder: str) -> Iterator[None]:
+    """``folder`` first on the path list ``variable`` while in the block (processes started then
+    inherit it), restored after."""
+    before = os.environ.get(variable)
+    os.environ[variable] = os.pathsep.join([folder, *([before] if before else [])])
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ[variable]
+        else:
+            os.environ[variable] = before
 
 
 def _call(key: str, fn_holder: list[Any], job: Any) -> Any:
@@ -66,12 +83,15 @@ class RayExecutor(_OneFunction):
     def _connect(self) -> None:
         if self.ray.is_initialized():
             return
-        if self.address is None:  # a local Ray: its workers import this very copy of the package
+        if self.address is None:
+            # A local Ray: its workers import this very copy of the package. They inherit the
+            # environment of the Ray processes started here (not a runtime_env: Ray would start
+            # new workers for it, ~3.5 s, instead of those it starts with the cluster).
             package_root = str(Path(__file__).resolve().parents[1])
-            local = {"num_cpus": self._workers, "runtime_env": {"env_vars": {"PYTHONPATH": package_root}}}
+            with _environment_path("PYTHONPATH", package_root):
+                self.ray.init(num_cpus=self._workers, include_dashboard=False, log_to_driver=False)
         else:  # a cluster: occ-ingest is installed on every node
-            local = {}
-        self.ray.init(address=self.address, include_dashboard=False, log_to_driver=False, **local)
+            self.ray.init(address=self.address, include_dashboard=False, log_to_driver=False)
         if self.preload:
             warm_up = self.ray.remote(num_cpus=1)(preload)
             self._warm_up = [warm_up.remote(self.preload) for _ in range(self.workers)]
