@@ -770,13 +770,14 @@ def run_sequences(
     """
     n = len(openers)
     stacks = [contextlib.ExitStack() for _ in range(n)]
-    started = [0.0] * n
+    started: dict[int, float] = {}  # by sequence: when its preparation started
     prepared: dict[int, Future[SequenceRun]] = {}
     submitted, received = [0] * n, [0] * n
     failed: set[int] = set()
+    finished: set[int] = set()
 
     def prepare(k: int) -> None:
-        if k < n and k not in prepared:
+        if k < n and k not in started:
             started[k] = time.perf_counter()
             prepared[k] = _in_background(lambda: openers[k](stacks[k]))
 
@@ -789,6 +790,8 @@ def run_sequences(
 
     def tasks() -> Iterator[tuple[IsolatedFrames, FrameJob]]:
         for k in range(n):
+            if k in finished:  # nothing to compute: written (or failed) before its turn here
+                continue
             sequence = conversion(k)
             prepare(k + 1)  # while the frames of k compute
             if isinstance(sequence, OccIngestError):
@@ -833,6 +836,8 @@ def run_sequences(
                         next(stream)
                     result = err
                 stacks[k].close()
+                finished.add(k)
+                del prepared[k], sequence  # its poses and (threads) its window of scans
                 yield k, result, time.perf_counter() - started[k]
     finally:
         for stack in stacks:

@@ -12,7 +12,7 @@ window and grids per task). ``map_ordered(fn, jobs)`` is the one-function case.
 - ``threads``: a thread pool (the kernels release the GIL: numba ``nogil`` loops, numpy I/O).
 - ``processes``: a pool of spawned processes; each ``fn`` is pickled once (not per job) and
   unpickled once per worker, which keeps it (and its state, a window of read scans) from job to job
-  for the last :data:`KEPT_FUNCTIONS` functions it ran.
+  until a task of another function comes (:class:`LatestFunction`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import multiprocessing
 import os
 import pickle
 import uuid
-from collections import OrderedDict, deque
+from collections import deque
 from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any, Protocol, TypeVar
@@ -35,7 +35,6 @@ R = TypeVar("R")
 T = TypeVar("T")
 MAX_AUTO_WORKERS = 8  # each in-flight frame holds its own grids (~50-150 MB)
 MAX_RESTARTS = 3  # pools restarted after a worker died, per map_tasks call
-KEPT_FUNCTIONS = 2  # per worker: at a sequence boundary, the ending sequence's and the next one's
 
 
 class Executor(Protocol):
@@ -169,25 +168,25 @@ class ThreadExecutor(_OneFunction):
         """Nothing to release (a pool lives for one map_tasks call)."""
 
 
-class KeptFunctions:
-    """In a worker process: the functions it ran last, by key, at most :data:`KEPT_FUNCTIONS`
-    (each keeps its state, a window of read scans, from job to job; older ones are dropped)."""
+class LatestFunction:
+    """In a worker process: the function of the latest key it ran (a sequence's frame function,
+    which keeps its window of read scans from job to job). Tasks come sequence after sequence, so a
+    task of a new key means every task of the previous one was taken: its state is dropped, and a
+    worker holds one window (should an older key's task come after all, it is loaded again)."""
 
     def __init__(self) -> None:
-        self._functions: OrderedDict[str, Callable[[Any], Any]] = OrderedDict()
+        self._key: str | None = None
+        self._fn: Callable[[Any], Any] | None = None
 
     def get(self, key: str, load: Callable[[], Callable[[Any], Any]]) -> Callable[[Any], Any]:
-        """The function of ``key``; ``load()`` makes it the first time."""
-        if key in self._functions:
-            self._functions.move_to_end(key)
-            return self._functions[key]
-        fn = self._functions[key] = load()
-        while len(self._functions) > KEPT_FUNCTIONS:
-            self._functions.popitem(last=False)
-        return fn
+        """The function of ``key``; ``load()`` makes it when the latest key was another."""
+        if key != self._key or self._fn is None:
+            self._fn = None  # the previous sequence's scans go before the next one's are read
+            self._fn, self._key = load(), key
+        return self._fn
 
 
-worker_functions = KeptFunctions()
+worker_functions = LatestFunction()
 
 
 def _call(key: str, payload: bytes, job: object) -> object:

@@ -113,29 +113,20 @@ class CallCounter:
         return self.name, job, self.calls
 
 
-@pytest.mark.parametrize(
-    "executor",
-    [InlineExecutor(), ThreadExecutor(1), ProcessExecutor(1)],
-    ids=["inline", "threads", "processes"],
-)
-def test_tasks_of_two_functions_interleave_and_each_keeps_its_state(executor) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("executor", [ThreadExecutor(1), ProcessExecutor(1)], ids=["threads", "processes"])
+def test_each_function_keeps_its_state_until_another_comes(executor) -> None:  # type: ignore[no-untyped-def]
     a, b = CallCounter("a"), CallCounter("b")
-    tasks = [(a, 0), (b, 0), (a, 1), (b, 1), (a, 2)]
-    # One worker: a process unpickles each function once and keeps both (a sequence boundary).
-    assert list(executor.map_tasks(tasks)) == [
-        ("a", 0, 1),
-        ("b", 0, 1),
-        ("a", 1, 2),
-        ("b", 1, 2),
-        ("a", 2, 3),
-    ]
+    tasks = [(a, 0), (a, 1), (b, 0), (b, 1), (a, 2)]
+    calls = [calls for *_, calls in executor.map_tasks(tasks)]
+    if executor.name == "processes":  # one copy per worker, the older one dropped when b came
+        assert calls == [1, 2, 1, 2, 1]
+    else:  # threads share the caller's objects
+        assert calls == [1, 2, 1, 2, 3]
     executor.close()
 
 
-def test_a_process_worker_keeps_the_last_two_functions() -> None:
-    a, b, c = CallCounter("a"), CallCounter("b"), CallCounter("c")
-    executor = ProcessExecutor(1, preload=("json",))
-    tasks = [(a, 0), (b, 0), (c, 0), (a, 1), (c, 1)]
-    # c pushed a out: a's next job starts from a fresh copy; c is still kept.
-    assert [calls for *_, calls in executor.map_tasks(tasks)] == [1, 1, 1, 1, 2]
+def test_process_workers_import_the_preloaded_modules_as_they_start() -> None:
+    executor = ProcessExecutor(2, preload=("json",))
+    assert sorted(executor.map_ordered(abs, [-2, -1, 0, 1])) == [0, 1, 1, 2]
+    assert len(executor.worker_pids()) == 2  # both started by the warm-up
     executor.close()

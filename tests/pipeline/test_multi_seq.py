@@ -133,6 +133,12 @@ def test_the_next_sequence_starts_before_the_last_one_ends(tmp_path: Path) -> No
     first_of_01 = events.index(("submit", "01", 0))
     last_result_of_00 = [i for i, e in enumerate(events) if e[0] == "result"][3]
     assert first_of_01 < last_result_of_00, events  # side by side, not one after the other
+    # Resuming: 00 and 02 complete (nothing to compute), one frame of 01 lost.
+    before = contents(tmp_path / "out")
+    (tmp_path / "out" / "01" / "voxels" / "000002.label").unlink()
+    results = list(run_sequences([opener(name) for name in SEQUENCES], ThreadExecutor(2)))
+    assert [(r.written, r.reused) for _, r, _ in results] == [(0, 4), (1, 3), (0, 4)]  # type: ignore[union-attr]
+    assert contents(tmp_path / "out") == before
 
 
 @pytest.mark.parametrize("executor", ["threads", "processes"])
