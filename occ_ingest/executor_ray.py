@@ -84,12 +84,15 @@ class RayExecutor(_OneFunction):
         if self.ray.is_initialized():
             return
         if self.address is None:
-            # A local Ray: its workers import this very copy of the package. They inherit the
-            # environment of the Ray processes started here (not a runtime_env: Ray would start
-            # new workers for it, ~3.5 s, instead of those it starts with the cluster).
+            # A local Ray of its own ("local": not a cluster `ray start` left on this machine,
+            # which plain ray.init() would join). Its workers import this very copy of the
+            # package: they inherit the environment of the Ray processes started here (not a
+            # runtime_env: Ray would start new workers for it, ~3.5 s, instead of its first ones).
             package_root = str(Path(__file__).resolve().parents[1])
             with _environment_path("PYTHONPATH", package_root):
-                self.ray.init(num_cpus=self._workers, include_dashboard=False, log_to_driver=False)
+                self.ray.init(
+                    address="local", num_cpus=self._workers, include_dashboard=False, log_to_driver=False
+                )
         else:  # a cluster: occ-ingest is installed on every node
             self.ray.init(address=self.address, include_dashboard=False, log_to_driver=False)
         if self.preload:

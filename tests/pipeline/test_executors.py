@@ -130,3 +130,25 @@ def test_process_workers_import_the_preloaded_modules_as_they_start() -> None:
     assert sorted(executor.map_ordered(abs, [-2, -1, 0, 1])) == [0, 1, 1, 2]
     assert len(executor.worker_pids()) == 2  # both started by the warm-up
     executor.close()
+
+
+def test_a_local_ray_is_its_own_and_its_workers_import_this_checkout(monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+    import sys
+    import types
+
+    calls: list[tuple[dict[str, object], str | None]] = []
+    fake = types.SimpleNamespace(
+        is_initialized=lambda: bool(calls),
+        init=lambda **kwargs: calls.append((kwargs, os.environ.get("PYTHONPATH"))),
+    )
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    monkeypatch.setenv("PYTHONPATH", "/elsewhere")
+    from occ_ingest.executor_ray import RayExecutor
+
+    RayExecutor(2)._connect()
+    ((kwargs, path_at_init),) = calls
+    # "local": never a cluster `ray start` left on the machine (ray.init() alone would join it).
+    assert kwargs["address"] == "local" and kwargs["num_cpus"] == 2 and "runtime_env" not in kwargs
+    assert path_at_init == os.pathsep.join([str(Path(__file__).resolve().parents[2]), "/elsewhere"])
+    assert os.environ["PYTHONPATH"] == "/elsewhere"  # restored once Ray's processes are started
