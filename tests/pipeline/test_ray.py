@@ -65,14 +65,21 @@ def test_an_error_in_a_ray_task_is_one_line(local_ray: None, run_cli: RunCli, tm
     assert (tmp_path / "out" / "00" / "manifest.json").exists()
 
 
+def parent_pid(pid: int) -> int:
+    status = Path(f"/proc/{pid}/status").read_text()
+    return int(next(line for line in status.splitlines() if line.startswith("PPid:")).split()[1])
+
+
 def ray_workers_computing_a_frame() -> list[int]:
-    """Pids of the Ray worker processes running a frame task (Ray titles them ``ray::_call``)."""
+    """Pids of this test's Ray worker processes running a frame task (Ray titles them
+    ``ray::_call``; they are children of the raylet this process started: not another Ray's)."""
     pids = []
     for entry in Path("/proc").iterdir():
         try:
-            if entry.name.isdigit() and (entry / "cmdline").read_bytes().startswith(b"ray::_call"):
+            ours = entry.name.isdigit() and (entry / "cmdline").read_bytes().startswith(b"ray::_call")
+            if ours and parent_pid(parent_pid(int(entry.name))) == os.getpid():
                 pids.append(int(entry.name))
-        except OSError:  # the process ended while we looked
+        except (OSError, StopIteration):  # the process ended while we looked
             continue
     return pids
 
