@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 
 from calib.kitti import KittiCalib
 from converters.kitti_stereo import WrittenFrame
-from occ_ingest.errors import ConfigError, OutputExistsError
+from occ_ingest import atomic
+from occ_ingest.errors import ConfigError
 
 
 def check_rrd_target(path: Path, force: bool) -> None:
@@ -33,8 +34,7 @@ def check_rrd_target(path: Path, force: bool) -> None:
     path = Path(path)
     if path.suffix != ".rrd":
         raise ConfigError(f"--rerun {path}: a Rerun recording must end in .rrd")
-    if path.exists() and not force:
-        raise OutputExistsError(f"{path} exists; rerun with --force to overwrite it")
+    atomic.refuse_existing(path, force)
 
 
 class StereoRerunLog:

@@ -23,6 +23,14 @@ from typing import IO, Any
 
 import numpy as np
 
+from occ_ingest.errors import OutputExistsError
+
+
+def refuse_existing(path: Path, force: bool) -> None:
+    """Raise :class:`OutputExistsError` when ``path`` exists and not ``force`` (before any work)."""
+    if path.exists() and not force:
+        raise OutputExistsError(f"{path} exists; rerun with --force to overwrite it")
+
 
 def _current_umask() -> int:
     mask = os.umask(0)

@@ -44,9 +44,9 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 from calib.kitti import KittiCalib
-from occ_ingest import imagecodec
+from occ_ingest import atomic, imagecodec
 from occ_ingest.colormaps import display_colors, grid_colors, mostly_plain, score_colors, voxel_colors
-from occ_ingest.errors import ConfigError, DependencyError, FormatError, OutputExistsError
+from occ_ingest.errors import ConfigError, DependencyError, FormatError
 from occ_ingest.formats.scan import semantic_ids
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import EMPTY_LABEL, LabelMap
@@ -770,8 +770,7 @@ class RerunRecorder:
         if self.path is not None:
             if self.path.suffix != ".rrd":
                 raise ConfigError(f"{self.path}: a Rerun recording must end in .rrd")
-            if self.path.exists() and not force:
-                raise OutputExistsError(f"{self.path} exists; rerun with --force to overwrite it")
+            atomic.refuse_existing(self.path, force)
         self.label_map = label_map
         self.grid = grid
         self.voxel_style = voxel_style

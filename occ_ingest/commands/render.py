@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 import numpy as np
 import typer
 
-from occ_ingest.errors import ConfigError, DependencyError, InputError, OutputExistsError
+from occ_ingest import atomic
+from occ_ingest.errors import ConfigError, DependencyError, InputError
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -159,13 +160,10 @@ def check_outputs(config: RenderConfig, frames: tuple[int, ...]) -> None:
     """Refuse existing pictures or video unless ``force`` (before any work)."""
     if config.force:
         return
-    if config.video is not None and config.video.exists():
-        raise OutputExistsError(f"{config.video} exists; rerun with --force to overwrite it")
+    if config.video is not None:
+        atomic.refuse_existing(config.video, force=False)
     for f in frames:
-        if (config.out / f"{f:06d}.png").exists():
-            raise OutputExistsError(
-                f"{config.out / f'{f:06d}.png'} exists; rerun with --force to overwrite it"
-            )
+        atomic.refuse_existing(config.out / f"{f:06d}.png", force=False)
 
 
 def render_command(

@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from occ_ingest.errors import ConfigError, OutputExistsError
+from occ_ingest import atomic
+from occ_ingest.errors import ConfigError
 
 if TYPE_CHECKING:
     from occ_ingest.view_sources import ViewFrame
@@ -260,8 +261,8 @@ def view(
     target = config.save
     if target is None and not (config.spawn or config.serve):
         target = default_rrd_path(config.path, source.seq)
-    if target is not None and target.exists() and not config.force:
-        raise OutputExistsError(f"{target} exists; rerun with --force to overwrite it")
+    if target is not None:
+        atomic.refuse_existing(target, config.force)
     shown = None
     description = source.describe()
     if config.pred is not None:
