@@ -21,6 +21,7 @@ import numpy as np
 import typer
 from numpy.typing import NDArray
 
+from occ_ingest.commands.prediction_options import FromLogitsOption
 from occ_ingest.errors import ConfigError, InputError, OutputExistsError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.labelmap import LabelMap
@@ -534,9 +535,7 @@ def eval_command(
     label_map: Annotated[
         str, typer.Option("--label-map", help="GT label map: occood, stu, semantic-kitti or a YAML file.")
     ] = "occood",
-    from_logits: Annotated[
-        bool, typer.Option("--from-logits", help="Score 'logits' with OccOoD's anomaly-sensitive score.")
-    ] = False,
+    from_logits: FromLogitsOption = False,
     class_split: Annotated[
         str,
         typer.Option(

@@ -15,6 +15,7 @@ import numpy as np
 import typer
 
 from occ_ingest import atomic
+from occ_ingest.commands.prediction_options import DatasetLabelMapOption, FromLogitsOption
 from occ_ingest.errors import ConfigError, DependencyError, InputError
 
 if TYPE_CHECKING:
@@ -184,18 +185,14 @@ def render_command(
             "--pred", help="Predictions PRED/<seq>/NNNNNN.npz|npy (as eval reads): the paper's panel."
         ),
     ] = None,
-    from_logits: Annotated[
-        bool, typer.Option("--from-logits", help="Score 'logits' with OccOoD's anomaly-sensitive score.")
-    ] = False,
+    from_logits: FromLogitsOption = False,
     video: Annotated[
         Path | None, typer.Option("--video", help="Also write the pictures as an MP4 (OpenCV, mp4v).")
     ] = None,
     fps: Annotated[float, typer.Option("--fps", help="Frames per second of --video.")] = 10.0,
     width: Annotated[int, typer.Option("--width", help="Width of one tile of the picture, pixels.")] = 640,
     height: Annotated[int, typer.Option("--height", help="Height of one tile of the picture, pixels.")] = 360,
-    label_map: Annotated[
-        str | None, typer.Option("--label-map", help="Label map name or YAML (default: from the dataset).")
-    ] = None,
+    label_map: DatasetLabelMapOption = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing pictures and video.")] = False,
 ) -> int:
     """Render voxel grids to PNG pictures (and an MP4) without a display.

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from occ_ingest import atomic
+from occ_ingest.commands.prediction_options import DatasetLabelMapOption, FromLogitsOption
 from occ_ingest.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -181,9 +182,7 @@ def view(
     no_project: Annotated[
         bool, typer.Option("--no-project", help="Do not project voxels/points into the camera images.")
     ] = False,
-    label_map: Annotated[
-        str | None, typer.Option("--label-map", help="Label map name or YAML (default: from the dataset).")
-    ] = None,
+    label_map: DatasetLabelMapOption = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing .rrd.")] = False,
     pred: Annotated[
         Path | None,
@@ -199,10 +198,7 @@ def view(
             help="Score threshold of the FP/FN error voxels (default: 95 % TPR over the shown frames).",
         ),
     ] = None,
-    from_logits: Annotated[
-        bool,
-        typer.Option("--from-logits", help="Score 'logits' with OccOoD's anomaly-sensitive score (as eval)."),
-    ] = False,
+    from_logits: FromLogitsOption = False,
     bind: Annotated[
         str,
         typer.Option(
