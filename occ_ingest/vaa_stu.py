@@ -176,6 +176,12 @@ class VaaStuLayout:
         """True when this sequence exists from the same config (resume: complete frames are kept);
         False for a fresh output. Output of another config is refused unless ``force``."""
         manifest = read_manifest(self.manifest_path)
+        if manifest is None and self.manifest_path.exists() and not force:
+            # Not ours (manifests are written atomically): whatever made it, do not guess.
+            raise OutputExistsError(
+                f"{self.manifest_path}: not a readable manifest (expected the JSON occ-ingest writes); "
+                "use --force to overwrite the sequence"
+            )
         if manifest is None:
             voxels = self.voxels_dir
             if not force and voxels.is_dir() and any(voxels.iterdir()):

@@ -109,6 +109,21 @@ def test_other_config_is_refused_without_force_and_redone_with_it(
     no_temporary_files(out)
 
 
+@pytest.mark.parametrize(
+    "damage", [b'{"config_digest": ', b"[1, 2]", b"\xff\xfe"], ids=["cut", "list", "binary"]
+)
+def test_an_unreadable_manifest_is_refused_without_force(first_run: FirstRun, damage: bytes) -> None:
+    root, out, _, _ = first_run
+    manifest = out / "5" / "manifest.json"
+    manifest.write_bytes(damage)
+    with pytest.raises(OutputExistsError, match=r"manifest\.json: not a readable manifest .*--force"):
+        convert(root, out)
+    assert manifest.read_bytes() == damage  # nothing touched
+    result = convert(root, out, force=True)
+    assert (result.written, result.reused) == (N_SCANS, 0)
+    assert json.loads(manifest.read_text())["complete"]
+
+
 def test_force_with_the_same_config_redoes_every_frame(
     first_run: FirstRun,
 ) -> None:
