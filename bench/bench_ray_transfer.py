@@ -1,0 +1,406 @@
+"""Benchmark of Ray's two ways of feeding scans to frame tasks: paths, or the object store.
+
+Input: one simulated OS-1-128 sequence (default 80 scans, ~118k points each, ground-truth poses
+from ``poses.txt``), the release config (70 future scans, stride 5), read with ``open_sequence``.
+
+- (a) paths (today): ``RayExecutor(W).map_ordered(FrameWorker(...), jobs)``. Each Ray worker reads
+  and gates the scans of its frames' windows from the files, keeping a sliding window of them.
+  The source is wrapped to count the reads each worker makes.
+- (b) object store: one small Ray task per scan reads and gates it (``gate_scan``); its GatedScan
+  lands in the object store. Each frame task receives the ObjectRefs of its window's scans as
+  top-level arguments (Ray resolves them before the task runs) and runs ``compute``. The driver
+  keeps at most 2 * W frame tasks in flight (``_ordered_window``) and drops its references to the
+  scans below the next frame, so only scans a pending or future frame needs stay in the store.
+
+For W = 1 and 2: Ray is started once per W (``ray.init(num_cpus=W, include_dashboard=False)``),
+warmed up on the sequence's last 2 * W frames (short windows) with both designs, then each design
+runs ``--repeat`` times, interleaved, the order alternated. The timed span starts at the first
+submit and ends at the last result (Ray's start-up excluded). A driver thread samples every 0.1 s
+the RSS of the driver and of each Ray worker process and the object store's use (the cluster's
+``object_store_memory`` less its available part). Every run's grids are hashed (SHA-256 of each
+array) and compared with an inline run of the same frames (``InlineExecutor`` + ``FrameWorker``).
+
+Prints per design and W: frames/s (median of the runs), scan reads + gates in total, peak RSS
+(driver, largest worker), peak object store use, bytes identical; the bytes of one gated scan and
+of one full window; and a cost model of both designs on a cluster from the inline run's measured
+seconds per scan read + gate and per full-window frame.
+
+Usage: python bench/bench_ray_transfer.py [--scans 80] [--repeat 3] [--workers 1,2] [--data DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import contextlib
+import functools
+import hashlib
+import itertools
+import os
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import psutil
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from converters.folder_source import FolderSource, open_sequence  # noqa: E402
+from converters.voxelize import (  # noqa: E402
+    FrameJob,
+    FrameWorker,
+    GatedScan,
+    StageTimer,
+    VoxelizeConfig,
+    compute,
+    gate_scan,
+    load_or_estimate_poses,
+    plan,
+)
+from occ_ingest.aggregation import ScanFilter  # noqa: E402
+from occ_ingest.executor_ray import RayExecutor  # noqa: E402
+from occ_ingest.executors import InlineExecutor, _ordered_window  # noqa: E402
+
+SEQUENCE = "bench"
+SAMPLE_SECONDS = 0.1
+CLUSTER_WORKERS = (1, 2, 4, 8, 14, 32, 96)  # the model's worker (or node) counts
+NETWORK_BYTES_PER_S = 1.25e9  # 10 Gbit/s between nodes, for the model
+Result = tuple[tuple[np.ndarray, ...], dict[str, float], int]  # a frame's grids, stage seconds, reads
+
+
+def simulate(data: Path, scans: int) -> None:
+    from occ_ingest.simulation import SimulationConfig, simulate_sequence
+
+    config = SimulationConfig(scans=scans, seed=7, images=False, ground_truth=False)
+    simulate_sequence(data, SEQUENCE, config=config)
+
+
+def load() -> str:
+    return f"load {os.getloadavg()[0]:.2f}"
+
+
+def digest(grids: tuple[np.ndarray, ...]) -> str:
+    """SHA-256 of a frame's grids (dtype, shape and bytes of each array)."""
+    h = hashlib.sha256()
+    for array in grids:
+        h.update(f"{array.dtype}{array.shape}".encode())
+        h.update(np.ascontiguousarray(array).tobytes())
+    return h.hexdigest()
+
+
+def gated_bytes(scan: GatedScan) -> int:
+    return scan.xyz_rows.nbytes + scan.label_values.nbytes + scan.label_index.nbytes
+
+
+class CountingSource:
+    """A source that counts its scan reads (each Ray worker counts in its own copy)."""
+
+    def __init__(self, source: FolderSource) -> None:
+        self.source = source
+        self.name = source.name
+        self.reads = 0
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def scan(self, index: int) -> Any:
+        self.reads += 1
+        return self.source.scan(index)
+
+
+class CountingWorker(FrameWorker):
+    """Today's frame function; returns (outcome, scans this call read) so the driver can sum."""
+
+    def __call__(self, job: FrameJob) -> Any:  # type: ignore[override]
+        before = self.source.reads  # type: ignore[attr-defined]
+        outcome = super().__call__(job)
+        return outcome, self.source.reads - before  # type: ignore[attr-defined]
+
+
+# (b): the two remote functions (made remote in ``run_object_store``).
+def read_and_gate(source: FolderSource, index: int, scan_filter: ScanFilter) -> tuple[GatedScan, float]:
+    """Scan ``index`` read and gated, and the seconds that took."""
+    started = time.perf_counter()
+    gated = gate_scan(source.scan(index), scan_filter, f"{source.name} scan {index}")
+    return gated, time.perf_counter() - started
+
+
+def compute_frame(
+    job: FrameJob, poses: np.ndarray, config: VoxelizeConfig, *scans: GatedScan
+) -> tuple[tuple[np.ndarray, ...], dict[str, float]]:
+    """One frame's grids from its window's gated scans (resolved by Ray) and its stage seconds."""
+    timer = StageTimer()
+    grids = compute(job, dict(zip(job.window, scans, strict=True)), poses, config, timer)
+    return grids, timer.seconds
+
+
+@dataclass
+class Run:
+    """One timed run of a design."""
+
+    seconds: float
+    frames: int
+    reads: int
+    digests: list[str]
+    peak_driver_mb: float = 0.0
+    peak_worker_mb: float = 0.0
+    peak_store_mb: float = 0.0
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+
+
+class Sampler:
+    """Peak RSS of this process and of each Ray worker process, and peak object store use, sampled
+    every ``SAMPLE_SECONDS`` in a thread while the ``with`` block runs."""
+
+    def __init__(self, ray: Any) -> None:
+        self.ray = ray
+        self.driver = psutil.Process()
+        self.store_total = ray.cluster_resources()["object_store_memory"]
+        self.peak_driver = self.peak_worker = self.peak_store = 0.0
+        self._stop = threading.Event()
+
+    def _workers(self) -> list[psutil.Process]:
+        agents = ("ray::DashboardAgent", "ray::RuntimeEnvAgent")
+        found = []
+        for child in self.driver.children(recursive=True):
+            try:
+                name = child.cmdline()[0] if child.cmdline() else ""
+            except psutil.Error:
+                continue
+            if name.startswith("ray::") and name not in agents:
+                found.append(child)
+        return found
+
+    def _sample(self) -> None:
+        workers, listed = self._workers(), time.monotonic()
+        while not self._stop.wait(SAMPLE_SECONDS):
+            if time.monotonic() - listed > 1.0:  # new workers start during a run
+                workers, listed = self._workers(), time.monotonic()
+            self.peak_driver = max(self.peak_driver, self.driver.memory_info().rss / 1e6)
+            for worker in workers:
+                with contextlib.suppress(psutil.Error):  # a worker that exited
+                    self.peak_worker = max(self.peak_worker, worker.memory_info().rss / 1e6)
+            available = self.ray.available_resources().get("object_store_memory", self.store_total)
+            self.peak_store = max(self.peak_store, (self.store_total - available) / 1e6)
+
+    def __enter__(self) -> Sampler:
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def timed(ray: Any, results: Callable[[], Iterable[Result]]) -> Run:
+    """Consume (grids, stage seconds, reads) per frame, timing and sampling the whole span."""
+    digests: list[str] = []
+    stages = StageTimer()
+    reads = 0
+    with Sampler(ray) as sampler:
+        started = time.perf_counter()
+        for grids, seconds, frame_reads in results():
+            digests.append(digest(grids))
+            stages.add(seconds)
+            reads += frame_reads
+        elapsed = time.perf_counter() - started
+    return Run(
+        elapsed,
+        len(digests),
+        reads,
+        digests,
+        sampler.peak_driver,
+        sampler.peak_worker,
+        sampler.peak_store,
+        stages.seconds,
+    )
+
+
+def run_paths(
+    source: FolderSource, poses: np.ndarray, config: VoxelizeConfig, jobs: list[FrameJob], workers: int
+) -> Iterator[Result]:
+    """(a): today's Ray executor, the workers reading the scans from the files."""
+    worker = CountingWorker(CountingSource(source), poses, config)  # type: ignore[arg-type]
+    for outcome, reads in RayExecutor(workers).map_ordered(worker, jobs):
+        yield outcome.grids, outcome.seconds, reads
+
+
+def run_object_store(
+    ray: Any,
+    source: FolderSource,
+    poses: np.ndarray,
+    config: VoxelizeConfig,
+    jobs: list[FrameJob],
+    workers: int,
+    read_seconds: list[float],
+) -> Iterator[Result]:
+    """(b): one read + gate task per scan, frame tasks fed the scans' ObjectRefs."""
+    read = ray.remote(num_cpus=1, num_returns=2)(read_and_gate)
+    frame = ray.remote(num_cpus=1)(compute_frame)
+    source_ref, poses_ref = ray.put(source), ray.put(poses)
+    scans: dict[int, Any] = {}  # scan index -> ObjectRef of its GatedScan, while a frame may need it
+    seconds_refs: list[Any] = []
+    next_start = {job.frame: later.frame for job, later in itertools.pairwise(jobs)}
+    reads_of: dict[int, int] = {}
+
+    def submit(job: FrameJob) -> Future[Any]:
+        new = [s for s in job.window if s not in scans]
+        for s in new:
+            scans[s], took = read.remote(source_ref, s, config.scan_filter)
+            seconds_refs.append(took)
+        reads_of[job.frame] = len(new)
+        future: Future[Any] = frame.remote(job, poses_ref, config, *(scans[s] for s in job.window)).future()
+        # Pending frame tasks hold their own arguments; no later frame needs a scan below the next one.
+        floor = next_start.get(job.frame, len(source))
+        for s in [s for s in scans if s < floor]:
+            del scans[s]
+        return future
+
+    for job, (grids, seconds) in zip(jobs, _ordered_window(submit, jobs, workers), strict=True):
+        yield grids, seconds, reads_of.pop(job.frame)
+    read_seconds.extend(ray.get(seconds_refs))
+
+
+def start_ray(workers: int) -> Any:
+    import ray
+
+    # The workers import this checkout (as RayExecutor's local Ray does).
+    runtime_env = {"env_vars": {"PYTHONPATH": str(REPO)}}
+    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
+    return ray
+
+
+def summarise(name: str, runs: list[Run], reference: list[str], n_scans: int) -> str:
+    fps = [r.frames / r.seconds for r in runs]
+    reads = sorted({r.reads for r in runs})
+    driver, worker = max(r.peak_driver_mb for r in runs), max(r.peak_worker_mb for r in runs)
+    return (
+        f"{name}: {statistics.median(fps):.2f} frames/s (median; runs "
+        + ", ".join(f"{v:.2f}" for v in fps)
+        + f"); reads+gates {'/'.join(map(str, reads))} for {n_scans} scans "
+        f"({reads[-1] / n_scans:.2f} per scan); peak RSS driver {driver:.0f} MB, largest worker "
+        f"{worker:.0f} MB; peak object store {max(r.peak_store_mb for r in runs):.0f} MB; "
+        f"bytes identical to inline: {all(r.digests == reference for r in runs)}"
+    )
+
+
+def cluster_model(
+    read_s: float, compute_s: float, scan_mb: float, raw_mb: float, window: int, stride: int
+) -> None:
+    """What (a) and (b) cost per frame with frames dealt round-robin to x workers (a) or nodes (b)."""
+    print(
+        f"\nCluster model (frames round-robin; measured inline: read+gate {read_s:.4f} s per scan, "
+        f"compute {compute_s:.2f} s per full-window frame; gated scan {scan_mb:.2f} MB, its files "
+        f"{raw_mb:.2f} MB; network {NETWORK_BYTES_PER_S * 8 / 1e9:.0f} Gbit/s):"
+    )
+    print(
+        "    x | new scans per frame of a worker (a) / node (b) | (a) CPU s/frame | (a) over ideal "
+        "| (a) MB read/frame (s) | (b) MB moved/frame (s)"
+    )
+    ideal = compute_s + stride * read_s
+    for x in CLUSTER_WORKERS:
+        new = min(window, stride * x)  # consecutive frames of one worker are x * stride scans apart
+        cpu_a = compute_s + new * read_s
+        read_mb, moved_mb = new * raw_mb, new * scan_mb
+        print(
+            f"  {x:>3} | {new:>46} | {cpu_a:>15.2f} | {100 * (cpu_a / ideal - 1):>+12.0f} % "
+            f"| {read_mb:>8.0f} ({read_mb * 1e6 / NETWORK_BYTES_PER_S:.3f} s) "
+            f"| {moved_mb:>9.0f} ({moved_mb * 1e6 / NETWORK_BYTES_PER_S:.3f} s)"
+        )
+    print(
+        f"  (b) CPU s/frame for any x: {ideal:.2f} (each scan read and gated once, {stride} per frame); "
+        "(a) x = worker processes (each keeps its own window), (b) x = nodes (a node's workers "
+        "share its object store)"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--scans", type=int, default=80)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--workers", default="1,2", help="comma-separated Ray CPU counts")
+    parser.add_argument("--data", type=Path, default=None, help="reuse a simulated sequence here")
+    args = parser.parse_args()
+    data = args.data or Path(tempfile.mkdtemp(prefix="bench-ray-transfer-"))
+    if not (data / SEQUENCE / "poses.txt").exists():
+        print(f"simulating {args.scans} scans into {data} ...", flush=True)
+        simulate(data, args.scans)
+    source = open_sequence(data, SEQUENCE)
+    config = VoxelizeConfig(poses="file")
+    jobs = plan(source, config)
+    poses, _, _ = load_or_estimate_poses(source, config, len(source))
+    n_scans = len(source)
+    print(f"{n_scans} scans, {len(jobs)} frames; {load()} on {os.cpu_count()} cores", flush=True)
+
+    runs: dict[str, list[Run]] = {}
+    for workers in (int(w) for w in args.workers.split(",")):
+        ray = start_ray(workers)
+        read_seconds: list[float] = []
+        designs: dict[str, Callable[[list[FrameJob]], Iterable[Result]]] = {
+            f"(a) paths x{workers}": functools.partial(run_paths, source, poses, config, workers=workers),
+            f"(b) object store x{workers}": functools.partial(
+                run_object_store, ray, source, poses, config, workers=workers, read_seconds=read_seconds
+            ),
+        }
+        for name, design in designs.items():  # warm-up: worker processes, numba's cached kernels
+            collections.deque(design(jobs[-2 * workers :]), maxlen=0)
+            print(f"warmed up {name}; {load()}", flush=True)
+        for round_ in range(args.repeat):
+            for name in list(designs)[:: 1 if round_ % 2 == 0 else -1]:
+                before = load()
+                read_seconds.clear()
+                run = timed(ray, functools.partial(designs[name], jobs))
+                runs.setdefault(name, []).append(run)
+                print(
+                    f"  round {round_ + 1} {name}: {run.frames / run.seconds:.2f} frames/s, "
+                    f"{run.reads} reads; {before} -> {load()}",
+                    flush=True,
+                )
+        if read_seconds:
+            print(
+                f"  (b) read+gate task: {statistics.median(read_seconds):.4f} s per scan (median, last run)"
+            )
+        ray.shutdown()
+
+    # The inline reference (after Ray, so that the driver's RSS above is Ray's alone): grids, and
+    # the seconds per scan read + gate and per full-window frame for the model.
+    collections.deque(InlineExecutor().map_ordered(FrameWorker(source, poses, config), jobs[-1:]), maxlen=0)
+    started = time.perf_counter()
+    reference, read_total, compute_full = [], 0.0, []
+    outcomes = InlineExecutor().map_ordered(FrameWorker(source, poses, config), jobs)
+    for job, outcome in zip(jobs, outcomes, strict=True):
+        reference.append(digest(outcome.grids))
+        read_total += outcome.seconds.get("read", 0.0)
+        if len(job.window) == len(jobs[0].window):  # full windows (the first frame's)
+            compute_full.append(outcome.seconds["aggregate"] + outcome.seconds["visibility"])
+    print(f"inline: {len(jobs) / (time.perf_counter() - started):.2f} frames/s; {load()}\n", flush=True)
+    for name, design_runs in runs.items():
+        print(summarise(name, design_runs, reference, n_scans))
+    sample = [gate_scan(source.scan(i), config.scan_filter, str(i)) for i in jobs[0].window]
+    scan_mb = statistics.median(gated_bytes(s) for s in sample) / 1e6
+    window_mb = sum(gated_bytes(s) for s in sample) / 1e6
+    raw_mb = (
+        source.scans[0].stat().st_size + (source.labels[0].stat().st_size if source.labels else 0)
+    ) / 1e6
+    print(
+        f"one gated scan: {scan_mb:.2f} MB (median; its files {raw_mb:.2f} MB); one full window "
+        f"({len(sample)} scans): {window_mb:.0f} MB gated"
+    )
+    read_s = read_total / n_scans
+    cluster_model(read_s, statistics.median(compute_full), scan_mb, raw_mb, len(sample), config.stride)
+
+
+if __name__ == "__main__":
+    main()
