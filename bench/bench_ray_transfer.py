@@ -36,6 +36,7 @@ import contextlib
 import functools
 import hashlib
 import itertools
+import multiprocessing
 import os
 import statistics
 import sys
@@ -154,12 +155,14 @@ class Run:
     peak_driver_mb: float = 0.0
     peak_worker_mb: float = 0.0
     peak_store_mb: float = 0.0
-    stage_seconds: dict[str, float] = field(default_factory=dict)
+    cpu_seconds: float = 0.0  # the driver and every Ray process (workers, raylet, GCS)
+    stage_seconds: dict[str, float] = field(default_factory=dict)  # summed over the frames
 
 
 class Sampler:
     """Peak RSS of this process and of each Ray worker process, and peak object store use, sampled
-    every ``SAMPLE_SECONDS`` in a thread while the ``with`` block runs."""
+    every ``SAMPLE_SECONDS`` in a thread while the ``with`` block runs; the CPU seconds of this
+    process and all its descendants (Ray's processes) over the block."""
 
     def __init__(self, ray: Any) -> None:
         self.ray = ray
@@ -192,7 +195,16 @@ class Sampler:
             available = self.ray.available_resources().get("object_store_memory", self.store_total)
             self.peak_store = max(self.peak_store, (self.store_total - available) / 1e6)
 
+    def _tree_cpu(self) -> dict[int, float]:
+        seconds = {}
+        for process in [self.driver, *self.driver.children(recursive=True)]:
+            with contextlib.suppress(psutil.Error):
+                times = process.cpu_times()
+                seconds[process.pid] = times.user + times.system
+        return seconds
+
     def __enter__(self) -> Sampler:
+        self._cpu_before = self._tree_cpu()
         self._thread = threading.Thread(target=self._sample, daemon=True)
         self._thread.start()
         return self
@@ -200,6 +212,8 @@ class Sampler:
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
         self._thread.join()
+        after = self._tree_cpu()
+        self.cpu_seconds = sum(v - self._cpu_before.get(pid, 0.0) for pid, v in after.items())
 
 
 def timed(ray: Any, results: Callable[[], Iterable[Result]]) -> Run:
@@ -222,6 +236,7 @@ def timed(ray: Any, results: Callable[[], Iterable[Result]]) -> Run:
         sampler.peak_driver,
         sampler.peak_worker,
         sampler.peak_store,
+        sampler.cpu_seconds,
         stages.seconds,
     )
 
@@ -284,10 +299,17 @@ def summarise(name: str, runs: list[Run], reference: list[str], n_scans: int) ->
     fps = [r.frames / r.seconds for r in runs]
     reads = sorted({r.reads for r in runs})
     driver, worker = max(r.peak_driver_mb for r in runs), max(r.peak_worker_mb for r in runs)
+    cpu = [r.cpu_seconds / r.frames for r in runs]
+    frame_compute = statistics.median(
+        (r.stage_seconds["aggregate"] + r.stage_seconds["visibility"]) / r.frames for r in runs
+    )
     return (
         f"{name}: {statistics.median(fps):.2f} frames/s (median; runs "
         + ", ".join(f"{v:.2f}" for v in fps)
-        + f"); reads+gates {'/'.join(map(str, reads))} for {n_scans} scans "
+        + f"); CPU {statistics.median(cpu):.2f} s per frame (runs "
+        + ", ".join(f"{v:.2f}" for v in cpu)
+        + f"; aggregation + visibility {frame_compute:.2f}); "
+        f"reads+gates {'/'.join(map(str, reads))} for {n_scans} scans "
         f"({reads[-1] / n_scans:.2f} per scan); peak RSS driver {driver:.0f} MB, largest worker "
         f"{worker:.0f} MB; peak object store {max(r.peak_store_mb for r in runs):.0f} MB; "
         f"bytes identical to inline: {all(r.digests == reference for r in runs)}"
@@ -336,7 +358,10 @@ def main() -> None:
     data = args.data or Path(tempfile.mkdtemp(prefix="bench-ray-transfer-"))
     if not (data / SEQUENCE / "poses.txt").exists():
         print(f"simulating {args.scans} scans into {data} ...", flush=True)
-        simulate(data, args.scans)
+        # In a child process, so that the driver's RSS is the run's alone.
+        child = multiprocessing.get_context("spawn").Process(target=simulate, args=(data, args.scans))
+        child.start()
+        child.join()
     source = open_sequence(data, SEQUENCE)
     config = VoxelizeConfig(poses="file")
     jobs = plan(source, config)
@@ -365,7 +390,8 @@ def main() -> None:
                 runs.setdefault(name, []).append(run)
                 print(
                     f"  round {round_ + 1} {name}: {run.frames / run.seconds:.2f} frames/s, "
-                    f"{run.reads} reads; {before} -> {load()}",
+                    f"{run.cpu_seconds / run.frames:.2f} CPU s per frame, {run.reads} reads; "
+                    f"{before} -> {load()}",
                     flush=True,
                 )
         if read_seconds:
