@@ -16,14 +16,16 @@ For W = 1 and 2: Ray is started once per W (``ray.init(num_cpus=W, include_dashb
 warmed up on the sequence's last 2 * W frames (short windows) with both designs, then each design
 runs ``--repeat`` times, interleaved, the order alternated. The timed span starts at the first
 submit and ends at the last result (Ray's start-up excluded). A driver thread samples every 0.1 s
-the RSS of the driver and of each Ray worker process and the object store's use (the cluster's
-``object_store_memory`` less its available part). Every run's grids are hashed (SHA-256 of each
-array) and compared with an inline run of the same frames (``InlineExecutor`` + ``FrameWorker``).
+the RSS of the driver and of each Ray worker process (shared object-store pages a worker maps
+count in its RSS) and the object store's use (the cluster's ``object_store_memory`` less its
+available part); the CPU seconds of the driver and all Ray processes are summed over the span.
+Every run's grids are hashed (SHA-256 of each array) and compared with an inline run of the same
+frames (``InlineExecutor`` + ``FrameWorker``, run last so that the driver's RSS is Ray's alone).
 
-Prints per design and W: frames/s (median of the runs), scan reads + gates in total, peak RSS
-(driver, largest worker), peak object store use, bytes identical; the bytes of one gated scan and
-of one full window; and a cost model of both designs on a cluster from the inline run's measured
-seconds per scan read + gate and per full-window frame.
+Prints per design and W: frames/s and CPU seconds per frame (medians of the runs), scan reads +
+gates in total, peak RSS (driver, largest worker), peak object store use, bytes identical; the
+bytes of one gated scan and of one full window; and a cost model of both designs on a cluster from
+the inline run's measured seconds per scan read + gate and per full-window frame.
 
 Usage: python bench/bench_ray_transfer.py [--scans 80] [--repeat 3] [--workers 1,2] [--data DIR]
 """
@@ -289,9 +291,16 @@ def run_object_store(
 def start_ray(workers: int) -> Any:
     import ray
 
-    # The workers import this checkout (as RayExecutor's local Ray does).
+    # A Ray of our own ("local": not a cluster someone started on this machine), whose workers
+    # import this checkout (as RayExecutor's local Ray does).
     runtime_env = {"env_vars": {"PYTHONPATH": str(REPO)}}
-    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
+    ray.init(
+        address="local",
+        num_cpus=workers,
+        include_dashboard=False,
+        log_to_driver=False,
+        runtime_env=runtime_env,
+    )
     return ray
 
 
