@@ -19,6 +19,8 @@ submit and ends at the last result (Ray's start-up excluded). A driver thread sa
 the RSS of the driver and of each Ray worker process (shared object-store pages a worker maps
 count in its RSS) and the object store's use (the cluster's ``object_store_memory`` less its
 available part); the CPU seconds of the driver and all Ray processes are summed over the span.
+A run during which one of Ray's processes ended (killed from outside: Ray retries the task, the
+worker reads its window again) is marked and left out of the medians.
 Every run's grids are hashed (SHA-256 of each array) and compared with an inline run of the same
 frames (``InlineExecutor`` + ``FrameWorker``, run last so that the driver's RSS is Ray's alone).
 
@@ -158,6 +160,7 @@ class Run:
     peak_worker_mb: float = 0.0
     peak_store_mb: float = 0.0
     cpu_seconds: float = 0.0  # the driver and every Ray process (workers, raylet, GCS)
+    lost_processes: int = 0  # Ray's processes that ended mid-run (killed: a retried, disturbed run)
     stage_seconds: dict[str, float] = field(default_factory=dict)  # summed over the frames
 
 
@@ -216,6 +219,7 @@ class Sampler:
         self._thread.join()
         after = self._tree_cpu()
         self.cpu_seconds = sum(v - self._cpu_before.get(pid, 0.0) for pid, v in after.items())
+        self.lost_processes = len(set(self._cpu_before) - set(after))
 
 
 def timed(ray: Any, results: Callable[[], Iterable[Result]]) -> Run:
@@ -239,6 +243,7 @@ def timed(ray: Any, results: Callable[[], Iterable[Result]]) -> Run:
         sampler.peak_worker,
         sampler.peak_store,
         sampler.cpu_seconds,
+        sampler.lost_processes,
         stages.seconds,
     )
 
@@ -304,7 +309,9 @@ def start_ray(workers: int) -> Any:
     return ray
 
 
-def summarise(name: str, runs: list[Run], reference: list[str], n_scans: int) -> str:
+def summarise(name: str, all_runs: list[Run], reference: list[str], n_scans: int) -> str:
+    """One design's medians over its undisturbed runs (all runs when every one was disturbed)."""
+    runs = [r for r in all_runs if not r.lost_processes] or all_runs
     fps = [r.frames / r.seconds for r in runs]
     reads = sorted({r.reads for r in runs})
     driver, worker = max(r.peak_driver_mb for r in runs), max(r.peak_worker_mb for r in runs)
@@ -321,7 +328,8 @@ def summarise(name: str, runs: list[Run], reference: list[str], n_scans: int) ->
         f"reads+gates {'/'.join(map(str, reads))} for {n_scans} scans "
         f"({reads[-1] / n_scans:.2f} per scan); peak RSS driver {driver:.0f} MB, largest worker "
         f"{worker:.0f} MB; peak object store {max(r.peak_store_mb for r in runs):.0f} MB; "
-        f"bytes identical to inline: {all(r.digests == reference for r in runs)}"
+        f"bytes identical to inline: {all(r.digests == reference for r in all_runs)}; "
+        f"{len(all_runs) - len(runs)} disturbed run(s) left out"
     )
 
 
@@ -400,7 +408,7 @@ def main() -> None:
                 print(
                     f"  round {round_ + 1} {name}: {run.frames / run.seconds:.2f} frames/s, "
                     f"{run.cpu_seconds / run.frames:.2f} CPU s per frame, {run.reads} reads; "
-                    f"{before} -> {load()}",
+                    f"{before} -> {load()}" + (", DISTURBED: a Ray process died" * bool(run.lost_processes)),
                     flush=True,
                 )
         if read_seconds:
