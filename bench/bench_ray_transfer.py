@@ -160,6 +160,7 @@ class Run:
     peak_worker_mb: float = 0.0
     peak_store_mb: float = 0.0
     cpu_seconds: float = 0.0  # the driver and every Ray process (workers, raylet, GCS)
+    worker_cpu_seconds: float = 0.0  # the Ray worker processes' part of it
     lost_processes: int = 0  # Ray's processes that ended mid-run (killed: a retried, disturbed run)
     stage_seconds: dict[str, float] = field(default_factory=dict)  # summed over the frames
 
@@ -218,7 +219,9 @@ class Sampler:
         self._stop.set()
         self._thread.join()
         after = self._tree_cpu()
-        self.cpu_seconds = sum(v - self._cpu_before.get(pid, 0.0) for pid, v in after.items())
+        spent = {pid: v - self._cpu_before.get(pid, 0.0) for pid, v in after.items()}
+        self.cpu_seconds = sum(spent.values())
+        self.worker_cpu_seconds = sum(spent.get(worker.pid, 0.0) for worker in self._workers())
         self.lost_processes = len(set(self._cpu_before) - set(after))
 
 
@@ -243,6 +246,7 @@ def timed(ray: Any, results: Callable[[], Iterable[Result]]) -> Run:
         sampler.peak_worker,
         sampler.peak_store,
         sampler.cpu_seconds,
+        sampler.worker_cpu_seconds,
         sampler.lost_processes,
         stages.seconds,
     )
@@ -316,6 +320,7 @@ def summarise(name: str, all_runs: list[Run], reference: list[str], n_scans: int
     reads = sorted({r.reads for r in runs})
     driver, worker = max(r.peak_driver_mb for r in runs), max(r.peak_worker_mb for r in runs)
     cpu = [r.cpu_seconds / r.frames for r in runs]
+    worker_cpu = statistics.median(r.worker_cpu_seconds / r.frames for r in runs)
     frame_compute = statistics.median(
         (r.stage_seconds["aggregate"] + r.stage_seconds["visibility"]) / r.frames for r in runs
     )
@@ -324,7 +329,7 @@ def summarise(name: str, all_runs: list[Run], reference: list[str], n_scans: int
         + ", ".join(f"{v:.2f}" for v in fps)
         + f"); CPU {statistics.median(cpu):.2f} s per frame (runs "
         + ", ".join(f"{v:.2f}" for v in cpu)
-        + f"; aggregation + visibility {frame_compute:.2f}); "
+        + f"; Ray workers {worker_cpu:.2f}; in-task aggregation + visibility {frame_compute:.2f} wall); "
         f"reads+gates {'/'.join(map(str, reads))} for {n_scans} scans "
         f"({reads[-1] / n_scans:.2f} per scan); peak RSS driver {driver:.0f} MB, largest worker "
         f"{worker:.0f} MB; peak object store {max(r.peak_store_mb for r in runs):.0f} MB; "
@@ -407,7 +412,8 @@ def main() -> None:
                 runs.setdefault(name, []).append(run)
                 print(
                     f"  round {round_ + 1} {name}: {run.frames / run.seconds:.2f} frames/s, "
-                    f"{run.cpu_seconds / run.frames:.2f} CPU s per frame, {run.reads} reads; "
+                    f"{run.cpu_seconds / run.frames:.2f} CPU s per frame "
+                    f"(workers {run.worker_cpu_seconds / run.frames:.2f}), {run.reads} reads; "
                     f"{before} -> {load()}" + (", DISTURBED: a Ray process died" * bool(run.lost_processes)),
                     flush=True,
                 )
