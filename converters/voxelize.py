@@ -313,16 +313,12 @@ class ScanWindow:
     """Gated scans of the frames in progress: each scan is read and gated once per process.
 
     Thread-safe (the thread executor shares one). Frames start in increasing order, so once no
-    frame in progress starts below scan k, no later one needs k: it is dropped. ``motions``:
-    (N, 4, 4) kiss-icp deskew motion of each scan, or None (not deskewed).
+    frame in progress starts below scan k, no later one needs k: it is dropped. ``read(k)``: scan
+    k read and gated.
     """
 
-    def __init__(
-        self, source: ScanSource, scan_filter: ScanFilter, motions: NDArray[np.float64] | None = None
-    ) -> None:
-        self.source = source
-        self.scan_filter = scan_filter
-        self.motions = motions
+    def __init__(self, read: Callable[[int], GatedScan]) -> None:
+        self.read = read
         self._lock = threading.Lock()
         self._scans: dict[int, GatedScan] = {}
         self._active: list[int] = []
@@ -331,11 +327,8 @@ class ScanWindow:
     def get(self, index: int, timer: StageTimer) -> GatedScan:
         with self._lock:
             if index not in self._scans:
-                motion = None if self.motions is None else self.motions[index]
                 with timer("read"):
-                    self._scans[index] = gate_scan(
-                        self.source.scan(index), self.scan_filter, scan_origin(self.source, index), motion
-                    )
+                    self._scans[index] = self.read(index)
             return self._scans[index]
 
     @contextlib.contextmanager
@@ -384,7 +377,7 @@ class FrameWorker:
         self.poses = poses
         self.config = config
         self.motions = motions
-        self._window = ScanWindow(source, config.scan_filter, motions)
+        self._window = ScanWindow(self.load_input)
 
     def __getstate__(self) -> WorkerState:
         return self.source, self.poses, self.config, self.motions
@@ -396,6 +389,27 @@ class FrameWorker:
         timer = StageTimer()
         with self._window.hold(job.frame):
             scans = {s: self._window.get(s, timer) for s in job.window}
+        return self._outcome(job, scans, timer)
+
+    # The frame as an executor that ships scans itself sees it (occ_ingest.executors.SharedInputs:
+    # each scan read and gated once, e.g. into Ray's object store, and handed to its frames).
+
+    def inputs_of(self, job: FrameJob) -> tuple[int, ...]:
+        """The scans of ``job``'s window, increasing."""
+        return job.window
+
+    def load_input(self, index: int) -> GatedScan:
+        """Scan ``index`` read and gated."""
+        motion = None if self.motions is None else self.motions[index]
+        return gate_scan(
+            self.source.scan(index), self.config.scan_filter, scan_origin(self.source, index), motion
+        )
+
+    def run_with(self, job: FrameJob, inputs: Mapping[int, GatedScan]) -> FrameOutcome:
+        """The frame from its gated scans (their reading is not in the outcome's seconds)."""
+        return self._outcome(job, inputs, StageTimer())
+
+    def _outcome(self, job: FrameJob, scans: Mapping[int, GatedScan], timer: StageTimer) -> FrameOutcome:
         current = scans[job.frame]
         # The reference skips a labelled recording's frame whose future holds no labelled point.
         future = job.window[1:] or job.window
@@ -734,6 +748,26 @@ class IsolatedFrames:
     def __call__(self, job: FrameJob) -> FrameOutcome | OccIngestError:
         try:
             return self.worker(job)
+        except OccIngestError as err:
+            return err
+
+    def inputs_of(self, job: FrameJob) -> tuple[int, ...]:
+        return self.worker.inputs_of(job)
+
+    def load_input(self, index: int) -> GatedScan | OccIngestError:
+        try:
+            return self.worker.load_input(index)
+        except OccIngestError as err:  # handed to the frames of the scan, which return it
+            return err
+
+    def run_with(
+        self, job: FrameJob, inputs: Mapping[int, GatedScan | OccIngestError]
+    ) -> FrameOutcome | OccIngestError:
+        errors = [inputs[s] for s in job.window if isinstance(inputs[s], OccIngestError)]
+        if errors:
+            return errors[0]  # type: ignore[return-value]
+        try:
+            return self.worker.run_with(job, inputs)  # type: ignore[arg-type]
         except OccIngestError as err:
             return err
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from occ_ingest.errors import ConfigError
+from occ_ingest.executor_ray import RAY_TRANSFERS, RayTransfer
 from occ_ingest.executors import (
     MAX_AUTO_WORKERS,
     Executor,
@@ -34,11 +35,16 @@ class ExecutionConfig:
         jobs: workers; None = one per core (at most 8 for ``auto``/``threads``; ray: the frames in
             flight are twice the cluster's CPUs).
         address: ray only: the cluster (``auto``, ``ray://host:10001``); None starts a local Ray.
+        ray_transfer: ray only: how frames get their scans, ``paths`` (each worker reads its
+            frames' scans from the shared files) or ``object-store`` (each scan read once into
+            Ray's object store); ``auto``: the object store on a cluster (``address`` given),
+            paths on a local Ray (bench/README.md, "Ray: paths or the object store").
     """
 
     executor: ExecutorName = "auto"
     jobs: int | None = None
     address: str | None = None
+    ray_transfer: RayTransfer | Literal["auto"] = "auto"
 
     def __post_init__(self) -> None:
         if self.executor not in EXECUTORS:
@@ -47,6 +53,19 @@ class ExecutionConfig:
             raise ConfigError(f"jobs must be >= 1, got {self.jobs}")
         if self.address is not None and self.executor != "ray":
             raise ConfigError(f"address is for the ray executor, not {self.executor}")
+        if self.ray_transfer not in ("auto", *RAY_TRANSFERS):
+            raise ConfigError(
+                f"ray_transfer must be auto or one of {', '.join(RAY_TRANSFERS)}, got {self.ray_transfer!r}"
+            )
+        if self.ray_transfer != "auto" and self.executor != "ray":
+            raise ConfigError(f"ray_transfer is for the ray executor, not {self.executor}")
+
+    @property
+    def resolved_ray_transfer(self) -> RayTransfer:
+        """``ray_transfer`` with ``auto`` resolved."""
+        if self.ray_transfer != "auto":
+            return self.ray_transfer
+        return "object-store" if self.address is not None else "paths"
 
 
 def make_executor(
@@ -60,7 +79,7 @@ def make_executor(
     if config.executor == "ray":
         from occ_ingest.executor_ray import RayExecutor
 
-        return RayExecutor(config.jobs, config.address, preload)
+        return RayExecutor(config.jobs, config.address, preload, config.resolved_ray_transfer)
     workers = config.jobs or available_cores()
     if config.executor == "auto" and config.jobs is None:
         workers = min(workers, MAX_AUTO_WORKERS)

@@ -12,17 +12,26 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Callable, Generator, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
 from concurrent.futures import Future
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
-from occ_ingest.errors import DependencyError
-from occ_ingest.executors import FunctionKeys, _OneFunction, _ordered_window, preload, worker_functions
+from occ_ingest.errors import ConfigError, DependencyError
+from occ_ingest.executors import (
+    FunctionKeys,
+    SharedInputs,
+    _OneFunction,
+    _ordered_window,
+    preload,
+    worker_functions,
+)
 
 J = TypeVar("J")
 R = TypeVar("R")
 TASK_RETRIES = 3
+RayTransfer = Literal["paths", "object-store"]
+RAY_TRANSFERS: tuple[RayTransfer, ...] = ("paths", "object-store")
 INSTALL_HINT = 'the ray executor needs Ray: pip install "occ-ingest[ray]"'
 
 
@@ -49,24 +58,72 @@ def _environment_path(variable: str, folder: str) -> Iterator[None]:
             os.environ[variable] = before
 
 
+def _function(key: str, fn_holder: list[Any]) -> Any:
+    """The function of ``key`` (fetched from the object store once per worker process; in a
+    list, so that Ray passes the reference rather than the function)."""
+    return worker_functions.get(key, lambda: _ray().get(fn_holder[0]))
+
+
 def _call(key: str, fn_holder: list[Any], job: Any) -> Any:
-    """Run ``job`` with the function of ``key`` (fetched from the object store once per worker
-    process; in a list, so that Ray passes the reference rather than the function)."""
-    return worker_functions.get(key, lambda: _ray().get(fn_holder[0]))(job)
+    """Run ``job`` (its inputs read by the worker: ``paths``)."""
+    return _function(key, fn_holder)(job)
+
+
+def _load(key: str, fn_holder: list[Any], index: int) -> Any:
+    """Input ``index`` of the function, into the object store (``object-store``)."""
+    return _function(key, fn_holder).load_input(index)
+
+
+def _call_with(key: str, fn_holder: list[Any], job: Any, indices: list[int], *inputs: Any) -> Any:
+    """Run ``job`` from its inputs (Ray resolves the references: read-only, zero-copy arrays)."""
+    return _function(key, fn_holder).run_with(job, dict(zip(indices, inputs, strict=True)))
+
+
+class _Inputs:
+    """The object-store references of the inputs of one function's jobs in flight (jobs come in
+    increasing order of their first input: older inputs are dropped, the tasks that need them hold
+    their own references)."""
+
+    def __init__(self, load: Any) -> None:
+        self._load = load
+        self._key: str | None = None
+        self._refs: dict[int, Any] = {}
+
+    def refs(self, key: str, holder: list[Any], indices: Sequence[int]) -> list[Any]:
+        if key != self._key:  # the next sequence
+            self._key, self._refs = key, {}
+        for index in [i for i in self._refs if i < indices[0]]:
+            del self._refs[index]
+        for index in indices:
+            if index not in self._refs:
+                self._refs[index] = self._load.remote(key, holder, index)
+        return [self._refs[i] for i in indices]
 
 
 class RayExecutor(_OneFunction):
     """Frames as Ray tasks (``workers``: None = twice the cluster's CPUs in flight).
 
-    ``preload``: modules each Ray worker imports as soon as Ray is up (a warm-up task per CPU)."""
+    ``transfer``: how a frame gets its scans. ``paths``: its worker reads them from the files
+    (keeping a sliding window, as a process worker does). ``object-store``: a task per input
+    (:class:`~occ_ingest.executors.SharedInputs`: a scan read and gated once) puts it into Ray's
+    object store, and each frame task gets its window's references (Ray moves them to the node that
+    computes the frame). ``preload``: modules each Ray worker imports as soon as Ray is up (a warm-up
+    task per CPU)."""
 
     name = "ray"
 
     def __init__(
-        self, workers: int | None = None, address: str | None = None, preload: tuple[str, ...] = ()
+        self,
+        workers: int | None = None,
+        address: str | None = None,
+        preload: tuple[str, ...] = (),
+        transfer: RayTransfer = "paths",
     ) -> None:
+        if transfer not in RAY_TRANSFERS:
+            raise ConfigError(f"ray_transfer must be one of {', '.join(RAY_TRANSFERS)}, got {transfer!r}")
         self.address = address
         self.preload = preload
+        self.transfer = transfer
         self._workers = workers
         self.ray = _ray()
         self._warm_up: list[Any] = []  # the warm-up tasks' references (kept until the run's end)
@@ -101,11 +158,20 @@ class RayExecutor(_OneFunction):
 
     def map_tasks(self, tasks: Iterable[tuple[Callable[[J], R], J]]) -> Generator[R, None, None]:
         self._connect()
-        remote = self.ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_call)
+        task_of = self.ray.remote(num_cpus=1, max_retries=TASK_RETRIES)
+        call, call_with = task_of(_call), task_of(_call_with)
+        inputs = _Inputs(task_of(_load))
         keys = FunctionKeys(lambda fn: [self.ray.put(fn)])  # in a list: passed as a reference
 
         def submit(task: tuple[Callable[[J], R], J]) -> Future[R]:
-            future: Future[R] = remote.remote(*keys(task[0]), task[1]).future()
+            fn, job = task
+            key, holder = keys(fn)
+            if self.transfer == "object-store" and isinstance(fn, SharedInputs):
+                indices = list(fn.inputs_of(job))
+                ref = call_with.remote(key, holder, job, indices, *inputs.refs(key, holder, indices))
+            else:
+                ref = call.remote(key, holder, job)
+            future: Future[R] = ref.future()
             return future
 
         try:

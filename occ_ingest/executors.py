@@ -24,9 +24,9 @@ import os
 import pickle
 import uuid
 from collections import deque
-from collections.abc import Callable, Generator, Iterable
+from collections.abc import Callable, Generator, Iterable, Mapping, Sequence
 from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from typing import Any, Protocol, TypeVar
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 from occ_ingest.errors import WorkerError
 
@@ -57,6 +57,27 @@ class Executor(Protocol):
 
     def close(self) -> None:
         """Release the workers (an executor serves several runs until closed)."""
+        ...
+
+
+@runtime_checkable
+class SharedInputs(Protocol):
+    """A task function whose jobs share inputs (a frame's window of scans): an executor may load
+    each input once, where it likes, and hand every job its inputs (Ray's object store).
+
+    Jobs come in increasing order of their first input, so once a job starts at input i no later
+    job needs an input below i."""
+
+    def inputs_of(self, job: Any) -> Sequence[int]:
+        """The inputs ``job`` needs, increasing."""
+        ...
+
+    def load_input(self, index: int) -> Any:
+        """Input ``index`` (read and prepared)."""
+        ...
+
+    def run_with(self, job: Any, inputs: Mapping[int, Any]) -> Any:
+        """``fn(job)`` from the loaded inputs (``inputs``: at least :meth:`inputs_of` job's)."""
         ...
 
 

@@ -199,6 +199,19 @@ SHARED_OPTIONS = (
         None,
     ),
     _option(
+        "ray_transfer",
+        Annotated[
+            str,
+            typer.Option(
+                help="--executor ray: how frames get their scans: paths (each worker reads them from "
+                "the shared files), object-store (each scan read once into Ray's object store), auto "
+                "(object-store with --address, else paths).",
+                rich_help_panel=PANEL_RUN,
+            ),
+        ],
+        "auto",
+    ),
+    _option(
         "force",
         Annotated[
             bool, typer.Option("--force", help="Redo existing frames / overwrite other-config output.")
@@ -227,6 +240,7 @@ class VoxelizeOptions:
     jobs: int | None
     executor: str
     address: str | None
+    ray_transfer: str
     force: bool
     deskew: bool = False  # a voxelize option (stu's scans carry no per-point times)
 
@@ -259,7 +273,12 @@ class VoxelizeOptions:
         from occ_ingest.execution import ExecutionConfig
 
         with option_names():
-            return ExecutionConfig(executor=self.executor, jobs=self.jobs, address=self.address)  # type: ignore[arg-type]
+            return ExecutionConfig(
+                executor=self.executor,  # type: ignore[arg-type]
+                jobs=self.jobs,
+                address=self.address,
+                ray_transfer=self.ray_transfer,  # type: ignore[arg-type]
+            )
 
 
 @contextlib.contextmanager
@@ -272,7 +291,12 @@ def option_names() -> Iterator[None]:
         yield
     except ConfigError as err:
         field, _, rest = str(err).partition(" ")
-        if field in {f.name for f in dataclasses.fields(VoxelizeConfig)} | {"executor", "jobs", "address"}:
+        if field in {f.name for f in dataclasses.fields(VoxelizeConfig)} | {
+            "executor",
+            "jobs",
+            "address",
+            "ray_transfer",
+        }:
             raise ConfigError(f"--{field.replace('_', '-')} {rest}") from err
         raise
 

@@ -152,3 +152,22 @@ def test_a_local_ray_is_its_own_and_its_workers_import_this_checkout(monkeypatch
     assert kwargs["address"] == "local" and kwargs["num_cpus"] == 2 and "runtime_env" not in kwargs
     assert path_at_init == os.pathsep.join([str(Path(__file__).resolve().parents[2]), "/elsewhere"])
     assert os.environ["PYTHONPATH"] == "/elsewhere"  # restored once Ray's processes are started
+
+
+def test_ray_transfer_is_for_ray_and_auto_follows_the_address() -> None:
+    assert ExecutionConfig(executor="ray").resolved_ray_transfer == "paths"  # a local Ray
+    on_cluster = ExecutionConfig(executor="ray", address="auto")
+    assert on_cluster.resolved_ray_transfer == "object-store"
+    assert (
+        ExecutionConfig(executor="ray", address="auto", ray_transfer="paths").resolved_ray_transfer == "paths"
+    )
+    with pytest.raises(ConfigError, match="ray_transfer is for the ray executor, not processes"):
+        ExecutionConfig(executor="processes", ray_transfer="object-store")
+    with pytest.raises(ConfigError, match="ray_transfer must be auto or one of paths, object-store"):
+        ExecutionConfig(executor="ray", ray_transfer="nfs")  # type: ignore[arg-type]
+
+
+def test_a_bad_ray_transfer_is_one_error_line_naming_the_option(run_cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    code, _, err = run_cli("voxelize", tmp_path, "--out", tmp_path / "o", "--ray-transfer", "object-store")
+    assert code == 1
+    assert err.strip() == "error: --ray-transfer is for the ray executor, not auto"

@@ -15,7 +15,7 @@ import pytest
 
 from converters.folder_source import open_sequence
 from converters.voxelize import VoxelizeResult, convert_sequence
-from occ_ingest.executor_ray import RayExecutor
+from occ_ingest.executor_ray import RayExecutor, RayTransfer
 from occ_ingest.executors import InlineExecutor
 from occ_ingest.formats.scan import write_scan
 from tests.conftest import REPO
@@ -39,11 +39,24 @@ def local_ray() -> Iterator[None]:
     ray.shutdown()
 
 
-def test_ray_writes_what_inline_writes(local_ray: None, run_cli: RunCli, tmp_path: Path) -> None:
+@pytest.mark.parametrize("transfer", ["paths", "object-store"])
+def test_ray_writes_what_inline_writes(
+    local_ray: None, run_cli: RunCli, tmp_path: Path, transfer: str
+) -> None:
     root = make_root(tmp_path / "in")
     for executor in ("inline", "ray"):
+        how = ("--ray-transfer", transfer) if executor == "ray" else ()
         code, _, err = run_cli(
-            "voxelize", root, "--seq", "all", "--out", tmp_path / executor, "--executor", executor, *FAST
+            "voxelize",
+            root,
+            "--seq",
+            "all",
+            "--out",
+            tmp_path / executor,
+            "--executor",
+            executor,
+            *how,
+            *FAST,
         )
         assert code == 0, err
     inline, ray = (contents(tmp_path / name) for name in ("inline", "ray"))
@@ -51,12 +64,25 @@ def test_ray_writes_what_inline_writes(local_ray: None, run_cli: RunCli, tmp_pat
     assert ray == inline and len(inline) == 48
 
 
-def test_an_error_in_a_ray_task_is_one_line(local_ray: None, run_cli: RunCli, tmp_path: Path) -> None:
+@pytest.mark.parametrize("transfer", ["paths", "object-store"])
+def test_an_error_in_a_ray_task_is_one_line(
+    local_ray: None, run_cli: RunCli, tmp_path: Path, transfer: str
+) -> None:
     root = make_root(tmp_path / "in")
     scan = root / "02" / "velodyne" / "000001.bin"
-    write_scan(scan, np.full((451, 4), np.nan))  # read and gated in the Ray task
+    write_scan(scan, np.full((451, 4), np.nan))  # read and gated in a Ray task
     code, _, err = run_cli(
-        "voxelize", root, "--seq", "all", "--out", tmp_path / "out", "--executor", "ray", *FAST
+        "voxelize",
+        root,
+        "--seq",
+        "all",
+        "--out",
+        tmp_path / "out",
+        "--executor",
+        "ray",
+        "--ray-transfer",
+        transfer,
+        *FAST,
     )
     assert code == 1
     assert [line for line in err.splitlines() if line.startswith("error")] == [
@@ -85,13 +111,18 @@ def ray_workers_computing_a_frame() -> list[int]:
 
 
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="finds Ray workers through /proc")
-def test_a_ray_worker_killed_mid_frame_is_retried(local_ray: None, tmp_path: Path) -> None:
+@pytest.mark.parametrize("transfer", ["paths", "object-store"])
+def test_a_ray_worker_killed_mid_frame_is_retried(
+    local_ray: None, tmp_path: Path, transfer: RayTransfer
+) -> None:
     make_sequence(tmp_path / "in")
     source = open_sequence(tmp_path / "in", "5")
     convert_sequence(source, tmp_path / "calm", CONFIG, InlineExecutor())
     results: list[VoxelizeResult] = []
     run = threading.Thread(
-        target=lambda: results.append(convert_sequence(source, tmp_path / "killed", CONFIG, RayExecutor(2)))
+        target=lambda: results.append(
+            convert_sequence(source, tmp_path / "killed", CONFIG, RayExecutor(2, transfer=transfer))
+        )
     )
     run.start()
     killed = None
