@@ -3,14 +3,16 @@
 Input: one simulated OS-1-128 sequence (default 80 scans, ~118k points each, ground-truth poses
 from ``poses.txt``), the release config (70 future scans, stride 5), read with ``open_sequence``.
 
-- (a) paths (today): ``RayExecutor(W).map_ordered(FrameWorker(...), jobs)``. Each Ray worker reads
-  and gates the scans of its frames' windows from the files, keeping a sliding window of them.
-  The source is wrapped to count the reads each worker makes.
-- (b) object store: one small Ray task per scan reads and gates it (``gate_scan``); its GatedScan
-  lands in the object store. Each frame task receives the ObjectRefs of its window's scans as
-  top-level arguments (Ray resolves them before the task runs) and runs ``compute``. The driver
-  keeps at most 2 * W frame tasks in flight (``_ordered_window``) and drops its references to the
-  scans below the next frame, so only scans a pending or future frame needs stay in the store.
+Both designs are the product's, over the same ``FrameWorker`` and jobs; its source is wrapped to
+append a line to a log file per scan read (from whichever Ray worker reads it), so the reads are
+counted the same way in both.
+
+- (a) paths: ``RayExecutor(W, transfer="paths").map_ordered(FrameWorker(...), jobs)``. Each Ray
+  worker reads and gates the scans of its frames' windows from the files, keeping a sliding window.
+- (b) object store (``--ray-transfer object-store``): ``RayExecutor(W, transfer="object-store")``.
+  One task per scan (``FrameWorker.load_input``) reads and gates it into the object store; each
+  frame task gets its window's references (``run_with``); the driver keeps 2 * W frames in flight
+  and drops the references to scans no later frame needs.
 
 For W = 1 and 2: Ray is started once per W (``ray.init(num_cpus=W, include_dashboard=False)``),
 warmed up on the sequence's last 2 * W frames (short windows) with both designs, then each design
@@ -18,14 +20,15 @@ runs ``--repeat`` times, interleaved, the order alternated. The timed span start
 submit and ends at the last result (Ray's start-up excluded). A driver thread samples every 0.1 s
 the RSS of the driver and of each Ray worker process (shared object-store pages a worker maps
 count in its RSS) and the object store's use (the cluster's ``object_store_memory`` less its
-available part); the CPU seconds of the driver and all Ray processes are summed over the span.
+available part); the CPU seconds of the driver and all Ray processes are summed over the span. The
+seconds of (b)'s per-scan tasks come from Ray's own timeline (``ray.timeline()``).
 A run during which one of Ray's processes ended (killed from outside: Ray retries the task, the
 worker reads its window again) is marked and left out of the medians.
 Every run's grids are hashed (SHA-256 of each array) and compared with an inline run of the same
 frames (``InlineExecutor`` + ``FrameWorker``, run last so that the driver's RSS is Ray's alone).
 
-Prints per design and W: frames/s and CPU seconds per frame (medians of the runs), scan reads +
-gates in total, peak RSS (driver, largest worker), peak object store use, bytes identical; the
+Prints per design and W: frames/s and CPU seconds per frame (medians of the runs), scan reads in
+total, peak RSS (driver, largest worker), peak object store use, bytes identical; the
 bytes of one gated scan and of one full window; and a cost model of both designs on a cluster from
 the inline run's measured seconds per scan read + gate and per full-window frame.
 
@@ -39,7 +42,6 @@ import collections
 import contextlib
 import functools
 import hashlib
-import itertools
 import multiprocessing
 import os
 import statistics
@@ -48,7 +50,6 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,20 +67,18 @@ from converters.voxelize import (  # noqa: E402
     GatedScan,
     StageTimer,
     VoxelizeConfig,
-    compute,
     gate_scan,
     load_or_estimate_poses,
     plan,
 )
-from occ_ingest.aggregation import ScanFilter  # noqa: E402
-from occ_ingest.executor_ray import RayExecutor  # noqa: E402
-from occ_ingest.executors import InlineExecutor, _ordered_window  # noqa: E402
+from occ_ingest.executor_ray import RayExecutor, RayTransfer  # noqa: E402
+from occ_ingest.executors import InlineExecutor  # noqa: E402
 
 SEQUENCE = "bench"
 SAMPLE_SECONDS = 0.1
 CLUSTER_WORKERS = (1, 2, 4, 8, 14, 32, 96)  # the model's worker (or node) counts
 NETWORK_BYTES_PER_S = 1.25e9  # 10 Gbit/s between nodes, for the model
-Result = tuple[tuple[np.ndarray, ...], dict[str, float], int]  # a frame's grids, stage seconds, reads
+Result = tuple[tuple[np.ndarray, ...], dict[str, float]]  # a frame's grids, stage seconds
 
 
 def simulate(data: Path, scans: int) -> None:
@@ -107,45 +106,39 @@ def gated_bytes(scan: GatedScan) -> int:
 
 
 class CountingSource:
-    """A source that counts its scan reads (each Ray worker counts in its own copy)."""
+    """A source that appends ``index seconds`` to ``log`` per scan read: one short write per line
+    (O_APPEND), so the Ray worker processes, each with its own copy, log into one file."""
 
-    def __init__(self, source: FolderSource) -> None:
+    def __init__(self, source: FolderSource, log: Path) -> None:
         self.source = source
         self.name = source.name
-        self.reads = 0
+        self.log = log
 
     def __len__(self) -> int:
         return len(self.source)
 
+    def scan_origin(self, index: int) -> str:
+        return self.source.scan_origin(index)
+
     def scan(self, index: int) -> Any:
-        self.reads += 1
-        return self.source.scan(index)
+        started = time.perf_counter()
+        scan = self.source.scan(index)
+        line = f"{index} {time.perf_counter() - started:.6f}\n".encode()
+        fd = os.open(self.log, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        try:
+            os.write(fd, line)
+        finally:
+            os.close(fd)
+        return scan
 
 
-class CountingWorker(FrameWorker):
-    """Today's frame function; returns (outcome, scans this call read) so the driver can sum."""
-
-    def __call__(self, job: FrameJob) -> Any:  # type: ignore[override]
-        before = self.source.reads  # type: ignore[attr-defined]
-        outcome = super().__call__(job)
-        return outcome, self.source.reads - before  # type: ignore[attr-defined]
-
-
-# (b): the two remote functions (made remote in ``run_object_store``).
-def read_and_gate(source: FolderSource, index: int, scan_filter: ScanFilter) -> tuple[GatedScan, float]:
-    """Scan ``index`` read and gated, and the seconds that took."""
-    started = time.perf_counter()
-    gated = gate_scan(source.scan(index), scan_filter, f"{source.name} scan {index}")
-    return gated, time.perf_counter() - started
-
-
-def compute_frame(
-    job: FrameJob, poses: np.ndarray, config: VoxelizeConfig, *scans: GatedScan
-) -> tuple[tuple[np.ndarray, ...], dict[str, float]]:
-    """One frame's grids from its window's gated scans (resolved by Ray) and its stage seconds."""
-    timer = StageTimer()
-    grids = compute(job, dict(zip(job.window, scans, strict=True)), poses, config, timer)
-    return grids, timer.seconds
+def take_reads(log: Path) -> list[int]:
+    """The scan indices read since the last call (the log emptied)."""
+    if not log.exists():
+        return []
+    lines = log.read_text().split()
+    log.write_text("")
+    return [int(index) for index in lines[::2]]
 
 
 @dataclass
@@ -156,6 +149,7 @@ class Run:
     frames: int
     reads: int
     digests: list[str]
+    span: tuple[float, float] = (0.0, 0.0)  # epoch seconds of the first submit and the last result
     peak_driver_mb: float = 0.0
     peak_worker_mb: float = 0.0
     peak_store_mb: float = 0.0
@@ -225,23 +219,24 @@ class Sampler:
         self.lost_processes = len(set(self._cpu_before) - set(after))
 
 
-def timed(ray: Any, results: Callable[[], Iterable[Result]]) -> Run:
-    """Consume (grids, stage seconds, reads) per frame, timing and sampling the whole span."""
+def timed(ray: Any, results: Callable[[], Iterable[Result]], log: Path) -> Run:
+    """Consume (grids, stage seconds) per frame, timing and sampling the whole span; the scans
+    read in it from ``log``."""
     digests: list[str] = []
     stages = StageTimer()
-    reads = 0
+    take_reads(log)
     with Sampler(ray) as sampler:
-        started = time.perf_counter()
-        for grids, seconds, frame_reads in results():
+        started, started_epoch = time.perf_counter(), time.time()
+        for grids, seconds in results():
             digests.append(digest(grids))
             stages.add(seconds)
-            reads += frame_reads
         elapsed = time.perf_counter() - started
     return Run(
         elapsed,
         len(digests),
-        reads,
+        len(take_reads(log)),
         digests,
+        (started_epoch, started_epoch + elapsed),
         sampler.peak_driver,
         sampler.peak_worker,
         sampler.peak_store,
@@ -252,49 +247,30 @@ def timed(ray: Any, results: Callable[[], Iterable[Result]]) -> Run:
     )
 
 
-def run_paths(
-    source: FolderSource, poses: np.ndarray, config: VoxelizeConfig, jobs: list[FrameJob], workers: int
-) -> Iterator[Result]:
-    """(a): today's Ray executor, the workers reading the scans from the files."""
-    worker = CountingWorker(CountingSource(source), poses, config)  # type: ignore[arg-type]
-    for outcome, reads in RayExecutor(workers).map_ordered(worker, jobs):
-        yield outcome.grids, outcome.seconds, reads
-
-
-def run_object_store(
-    ray: Any,
+def run_ray(
     source: FolderSource,
     poses: np.ndarray,
     config: VoxelizeConfig,
     jobs: list[FrameJob],
     workers: int,
-    read_seconds: list[float],
+    transfer: RayTransfer,
+    log: Path,
 ) -> Iterator[Result]:
-    """(b): one read + gate task per scan, frame tasks fed the scans' ObjectRefs."""
-    read = ray.remote(num_cpus=1, num_returns=2)(read_and_gate)
-    frame = ray.remote(num_cpus=1)(compute_frame)
-    source_ref, poses_ref = ray.put(source), ray.put(poses)
-    scans: dict[int, Any] = {}  # scan index -> ObjectRef of its GatedScan, while a frame may need it
-    seconds_refs: list[Any] = []
-    next_start = {job.frame: later.frame for job, later in itertools.pairwise(jobs)}
-    reads_of: dict[int, int] = {}
+    """The product's Ray executor with ``transfer``, over a FrameWorker whose reads are logged."""
+    worker = FrameWorker(CountingSource(source, log), poses, config)  # type: ignore[arg-type]
+    for outcome in RayExecutor(workers, transfer=transfer).map_ordered(worker, jobs):
+        yield outcome.grids, outcome.seconds
 
-    def submit(job: FrameJob) -> Future[Any]:
-        new = [s for s in job.window if s not in scans]
-        for s in new:
-            scans[s], took = read.remote(source_ref, s, config.scan_filter)
-            seconds_refs.append(took)
-        reads_of[job.frame] = len(new)
-        future: Future[Any] = frame.remote(job, poses_ref, config, *(scans[s] for s in job.window)).future()
-        # Pending frame tasks hold their own arguments; no later frame needs a scan below the next one.
-        floor = next_start.get(job.frame, len(source))
-        for s in [s for s in scans if s < floor]:
-            del scans[s]
-        return future
 
-    for job, (grids, seconds) in zip(jobs, _ordered_window(submit, jobs, workers), strict=True):
-        yield grids, seconds, reads_of.pop(job.frame)
-    read_seconds.extend(ray.get(seconds_refs))
+def load_task_seconds(ray: Any, spans: list[tuple[float, float]]) -> list[float]:
+    """Seconds of each per-scan task (``_load``: arguments, read + gate, result into the store) of
+    Ray's timeline that started within one of ``spans`` (epoch seconds)."""
+    time.sleep(2.0)  # the workers report their task events every second
+    return [
+        event["dur"] / 1e6
+        for event in ray.timeline()
+        if event.get("cat") == "task::_load" and any(a <= event["ts"] / 1e6 <= b for a, b in spans)
+    ]
 
 
 def start_ray(workers: int) -> Any:
@@ -391,15 +367,15 @@ def main() -> None:
     n_scans = len(source)
     print(f"{n_scans} scans, {len(jobs)} frames; {load()} on {os.cpu_count()} cores", flush=True)
 
+    log = Path(tempfile.mkdtemp(prefix="bench-ray-reads-")) / "reads.log"  # not in --data
     runs: dict[str, list[Run]] = {}
     for workers in (int(w) for w in args.workers.split(",")):
         ray = start_ray(workers)
-        read_seconds: list[float] = []
         designs: dict[str, Callable[[list[FrameJob]], Iterable[Result]]] = {
-            f"(a) paths x{workers}": functools.partial(run_paths, source, poses, config, workers=workers),
-            f"(b) object store x{workers}": functools.partial(
-                run_object_store, ray, source, poses, config, workers=workers, read_seconds=read_seconds
-            ),
+            f"({letter}) {transfer} x{workers}": functools.partial(
+                run_ray, source, poses, config, workers=workers, transfer=transfer, log=log
+            )
+            for letter, transfer in (("a", "paths"), ("b", "object-store"))
         }
         for name, design in designs.items():  # warm-up: worker processes, numba's cached kernels
             collections.deque(design(jobs[-2 * workers :]), maxlen=0)
@@ -407,8 +383,7 @@ def main() -> None:
         for round_ in range(args.repeat):
             for name in list(designs)[:: 1 if round_ % 2 == 0 else -1]:
                 before = load()
-                read_seconds.clear()
-                run = timed(ray, functools.partial(designs[name], jobs))
+                run = timed(ray, functools.partial(designs[name], jobs), log)
                 runs.setdefault(name, []).append(run)
                 print(
                     f"  round {round_ + 1} {name}: {run.frames / run.seconds:.2f} frames/s, "
@@ -417,9 +392,12 @@ def main() -> None:
                     f"{before} -> {load()}" + (", DISTURBED: a Ray process died" * bool(run.lost_processes)),
                     flush=True,
                 )
-        if read_seconds:
+        store_runs = runs[f"(b) object-store x{workers}"][-args.repeat :]
+        task_seconds = load_task_seconds(ray, [run.span for run in store_runs])
+        if task_seconds:
             print(
-                f"  (b) read+gate task: {statistics.median(read_seconds):.4f} s per scan (median, last run)"
+                f"  (b) per-scan task (Ray's timeline): {statistics.median(task_seconds):.4f} s "
+                f"(median of {len(task_seconds)})"
             )
         ray.shutdown()
 
