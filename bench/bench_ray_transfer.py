@@ -106,7 +106,7 @@ def gated_bytes(scan: GatedScan) -> int:
 
 
 class CountingSource:
-    """A source that appends ``index seconds`` to ``log`` per scan read: one short write per line
+    """A source that appends a line (the scan's index) to ``log`` per scan read: one short write
     (O_APPEND), so the Ray worker processes, each with its own copy, log into one file."""
 
     def __init__(self, source: FolderSource, log: Path) -> None:
@@ -121,24 +121,21 @@ class CountingSource:
         return self.source.scan_origin(index)
 
     def scan(self, index: int) -> Any:
-        started = time.perf_counter()
-        scan = self.source.scan(index)
-        line = f"{index} {time.perf_counter() - started:.6f}\n".encode()
         fd = os.open(self.log, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
         try:
-            os.write(fd, line)
+            os.write(fd, f"{index}\n".encode())
         finally:
             os.close(fd)
-        return scan
+        return self.source.scan(index)
 
 
-def take_reads(log: Path) -> list[int]:
-    """The scan indices read since the last call (the log emptied)."""
+def take_reads(log: Path) -> int:
+    """The scan reads logged since the last call (the log emptied)."""
     if not log.exists():
-        return []
-    lines = log.read_text().split()
+        return 0
+    reads = len(log.read_text().splitlines())
     log.write_text("")
-    return [int(index) for index in lines[::2]]
+    return reads
 
 
 @dataclass
@@ -234,7 +231,7 @@ def timed(ray: Any, results: Callable[[], Iterable[Result]], log: Path) -> Run:
     return Run(
         elapsed,
         len(digests),
-        len(take_reads(log)),
+        take_reads(log),
         digests,
         (started_epoch, started_epoch + elapsed),
         sampler.peak_driver,
