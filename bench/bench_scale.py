@@ -6,14 +6,17 @@ voxelize ROOT --seq all`` in a fresh process per run, each into a new folder. Ev
 threads, processes, ray and ray-head with 1 and 2 workers) runs once per round, the order rotated
 every round; the wall time includes start-up (imports, worker processes, Ray). ``ray`` starts a
 local Ray in the run (``ray.init``); ``ray-head`` connects (``--address auto``) to a Ray started
-before the run with ``ray start --head --num-cpus N`` (not timed; stopped after it), as on a cluster
-that is up. Each round also times Ray's start-up alone in a fresh process (import, ``ray.init``
-with 2 CPUs, a warm-up task per CPU importing the pipeline, shutdown). Prints frames per second, the
+before the run with ``ray start --head --num-cpus N`` (not timed, nor the 10 s it is given to
+settle; stopped after the run), as on a cluster that is up; with ``--address`` its frames get their
+scans through the object store (``--ray-transfer auto``), ``ray``'s read them from the files.
+Each round also times Ray's start-up alone in a fresh process (import, ``ray.init`` with 2 CPUs, a
+warm-up task per CPU importing the pipeline, shutdown). Prints frames per second, the
 overhead of each executor against threads with as many workers, checks that every output is
 byte-identical to inline's, and the throughput to expect for SemanticKITTI- and KITTI-360-sized jobs
 from the measured CPU seconds per frame of the inline runs.
 
 Usage: python bench/bench_scale.py [--scans 40] [--data DIR] [--repeat 2] [--no-ray]
+       [--executors threads,processes,ray,ray-head]
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ def simulate(data: Path, scans: int) -> None:
         simulate_sequence(data, name, config=config)
 
 
+HEAD_SETTLE_S = 10.0
+EXECUTORS = ("threads", "processes", "ray", "ray-head")
 RAY_CLI = [sys.executable, "-m", "ray.scripts.scripts"]
 RAY_STARTUP = f"""
 import ray
@@ -66,6 +71,9 @@ def ray_head(cpus: int | None) -> None:
     start = [*RAY_CLI, "start", "--head", f"--num-cpus={cpus}", "--include-dashboard=false"]
     env = {**os.environ, "PYTHONPATH": str(REPO), "RAY_USAGE_STATS_ENABLED": "0"}
     subprocess.run([*start, "--disable-usage-stats"], capture_output=True, check=True, env=env)
+    # Its agents keep starting for seconds after `ray start` returns (20-40 % of a core here); a
+    # cluster that is up has settled.
+    time.sleep(HEAD_SETTLE_S)
 
 
 def ray_startup() -> float:
@@ -113,6 +121,9 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=None)
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--no-ray", action="store_true")
+    parser.add_argument(
+        "--executors", default=",".join(EXECUTORS), help="comma-separated subset (inline always runs)"
+    )
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-scale-"))
     data = args.data or work / "data"
@@ -121,7 +132,8 @@ def main() -> None:
         simulate(data, args.scans)
     variants = [("inline", 1)] + [
         (executor, jobs)
-        for executor in ("threads", "processes", *(() if args.no_ray else ("ray", "ray-head")))
+        for executor in args.executors.split(",")
+        if executor in EXECUTORS and not (args.no_ray and executor.startswith("ray"))
         for jobs in (1, 2)
     ]
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores", flush=True)
@@ -131,7 +143,7 @@ def main() -> None:
     identical = {v: True for v in variants}
     startups: list[float] = []
     for round_ in range(args.repeat):
-        if not args.no_ray:
+        if any(executor.startswith("ray") for executor, _ in variants):
             startups.append(ray_startup())
             print(f"  round {round_ + 1} ray start-up alone: {startups[-1]:.1f} s", flush=True)
         for variant in variants[round_ % len(variants) :] + variants[: round_ % len(variants)]:
@@ -149,7 +161,7 @@ def main() -> None:
     fps = {v: statistics.median(frames / wall for wall, frames, _ in r) for v, r in results.items()}
     for (executor, jobs), value in fps.items():
         versus = ""
-        if executor not in {"inline", "threads"}:
+        if executor not in {"inline", "threads"} and ("threads", jobs) in fps:
             versus = f", {100 * (fps[('threads', jobs)] / value - 1):+.0f} % time against threads x{jobs}"
         print(
             f"{executor} x{jobs}: {value:.2f} frames/s (median of {args.repeat}){versus}; "
