@@ -47,7 +47,10 @@ def test_label_map_and_manifest_that_are_not_utf8(stu_input: Path, tmp_path: Pat
     manifest = tmp_path / "out" / SEQ / "manifest.json"
     manifest.parent.mkdir(parents=True)
     manifest.write_bytes(NOT_UTF8)
-    code, _, err = run_cli(*stu_args(stu_input, tmp_path / "out"))  # stu: an unreadable manifest is redone
+    code, _, err = run_cli(*stu_args(stu_input, tmp_path / "out"))  # stu refuses it too, as simulate
+    assert_one_error(code, err, str(manifest), "not a readable manifest", "--force")
+    assert manifest.read_bytes() == NOT_UTF8
+    code, _, err = run_cli(*stu_args(stu_input, tmp_path / "out", "--force"))
     assert code == 0 and "Traceback" not in err, err
 
 
