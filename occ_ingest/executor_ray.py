@@ -17,7 +17,7 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
-from occ_ingest.errors import ConfigError, DependencyError
+from occ_ingest.errors import DependencyError
 from occ_ingest.executors import (
     FunctionKeys,
     SharedInputs,
@@ -117,10 +117,8 @@ class RayExecutor(_OneFunction):
         workers: int | None = None,
         address: str | None = None,
         preload: tuple[str, ...] = (),
-        transfer: RayTransfer = "paths",
+        transfer: RayTransfer = "paths",  # validated by ExecutionConfig
     ) -> None:
-        if transfer not in RAY_TRANSFERS:
-            raise ConfigError(f"ray_transfer must be one of {', '.join(RAY_TRANSFERS)}, got {transfer!r}")
         self.address = address
         self.preload = preload
         self.transfer = transfer

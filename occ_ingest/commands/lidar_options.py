@@ -286,16 +286,14 @@ def option_names() -> Iterator[None]:
     """Name the option in a config error: the library's message starts with the field
     (``bin_occupancy must be ...``), the user reads ``--bin-occupancy must be ...``."""
     from converters.voxelize import VoxelizeConfig
+    from occ_ingest.execution import ExecutionConfig
 
     try:
         yield
     except ConfigError as err:
         field, _, rest = str(err).partition(" ")
-        if field in {f.name for f in dataclasses.fields(VoxelizeConfig)} | {
-            "executor",
-            "jobs",
-            "address",
-            "ray_transfer",
+        if field in {
+            f.name for config in (VoxelizeConfig, ExecutionConfig) for f in dataclasses.fields(config)
         }:
             raise ConfigError(f"--{field.replace('_', '-')} {rest}") from err
         raise
