@@ -25,7 +25,7 @@ from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,6 +48,7 @@ from occ_ingest.visibility import VISIBILITY_MODES, VisibilityMode, occluded_and
 if TYPE_CHECKING:
     from occ_ingest.viewer import RerunRecorder
 
+T = TypeVar("T")
 ANOMALY_RAW_ID = 2
 PoseSource = Literal["auto", "kiss-icp", "file"]
 BinOccupancy = Literal["label", "any"]
@@ -738,6 +739,14 @@ def run(
     return conversion.finish()
 
 
+def _or_error(call: Callable[[], T]) -> T | OccIngestError:
+    """``call()``, or the input error it raised (returned as a value)."""
+    try:
+        return call()
+    except OccIngestError as err:
+        return err
+
+
 class IsolatedFrames:
     """A sequence's :class:`FrameWorker` that returns a frame's input error instead of raising it
     (in a stream of several sequences' frames, one bad sequence must not end the stream)."""
@@ -746,30 +755,22 @@ class IsolatedFrames:
         self.worker = worker
 
     def __call__(self, job: FrameJob) -> FrameOutcome | OccIngestError:
-        try:
-            return self.worker(job)
-        except OccIngestError as err:
-            return err
+        return _or_error(lambda: self.worker(job))
 
     def inputs_of(self, job: FrameJob) -> tuple[int, ...]:
         return self.worker.inputs_of(job)
 
     def load_input(self, index: int) -> GatedScan | OccIngestError:
-        try:
-            return self.worker.load_input(index)
-        except OccIngestError as err:  # handed to the frames of the scan, which return it
-            return err
+        # An unreadable scan is handed to its frames, which return it.
+        return _or_error(lambda: self.worker.load_input(index))
 
     def run_with(
         self, job: FrameJob, inputs: Mapping[int, GatedScan | OccIngestError]
     ) -> FrameOutcome | OccIngestError:
-        errors = [inputs[s] for s in job.window if isinstance(inputs[s], OccIngestError)]
+        errors = [value for value in (inputs[s] for s in job.window) if isinstance(value, OccIngestError)]
         if errors:
-            return errors[0]  # type: ignore[return-value]
-        try:
-            return self.worker.run_with(job, inputs)  # type: ignore[arg-type]
-        except OccIngestError as err:
-            return err
+            return errors[0]
+        return _or_error(lambda: self.worker.run_with(job, inputs))  # type: ignore[arg-type]
 
 
 def _in_background(fn: Callable[[], SequenceRun]) -> Future[SequenceRun]:
