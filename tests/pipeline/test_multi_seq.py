@@ -31,6 +31,11 @@ def make_root(root: Path) -> Path:
     return root
 
 
+def voxelize_all(run_cli: RunCli, root: Path, out: Path, *options: object) -> tuple[int, str, str]:
+    """``occ-ingest voxelize ROOT --seq all --out OUT OPTIONS`` with the fast test config."""
+    return run_cli("voxelize", root, "--seq", "all", "--out", out, *options, *FAST)
+
+
 def test_parse_sequences() -> None:
     assert parse_sequences("7", lambda: ["x"]) is None  # one name: the single-sequence run
     assert parse_sequences("all", lambda: ["00", "07"]) == ["00", "07"]
@@ -73,9 +78,7 @@ def test_every_executor_writes_the_same_sequences(run_cli: RunCli, tmp_path: Pat
     outputs = {}
     for executor, jobs in (("inline", "1"), ("threads", "2"), ("processes", "2")):
         out = tmp_path / executor
-        code, _, err = run_cli(
-            "voxelize", root, "--seq", "all", "--out", out, "--executor", executor, "--jobs", jobs, *FAST
-        )
+        code, _, err = voxelize_all(run_cli, root, out, "--executor", executor, "--jobs", jobs)
         assert code == 0, err
         outputs[executor] = {k: v for k, v in contents(out).items() if k != "run_summary.json"}
     assert len(outputs["inline"]) == 3 * (2 + 7 * 2)  # per sequence calib, poses, 2 frames x 7 files
@@ -153,9 +156,7 @@ def test_a_frame_error_in_the_middle_sequence_fails_it_alone(
     outputs = {}
     for name in ("inline", executor):
         out = tmp_path / name
-        code, _, err = run_cli(
-            "voxelize", root, "--seq", "all", "--out", out, "--executor", name, "--jobs", "2", *FAST
-        )
+        code, _, err = voxelize_all(run_cli, root, out, "--executor", name, "--jobs", "2")
         assert code == 1
         assert [line for line in err.splitlines() if line.startswith("error")] == [
             f"error: sequence 01: {scan}: no finite points"

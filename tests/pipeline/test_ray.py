@@ -19,8 +19,8 @@ from occ_ingest.executor_ray import RayExecutor, RayTransfer
 from occ_ingest.executors import InlineExecutor
 from occ_ingest.formats.scan import write_scan
 from tests.conftest import REPO
-from tests.pipeline.test_multi_seq import make_root
-from tests.pipeline.test_voxelize_cli import FAST, contents
+from tests.pipeline.test_multi_seq import make_root, voxelize_all
+from tests.pipeline.test_voxelize_cli import contents
 from tests.stu.test_resume import CONFIG, N_SCANS, make_sequence, no_temporary_files
 
 RunCli = Callable[..., tuple[int, str, str]]
@@ -46,18 +46,7 @@ def test_ray_writes_what_inline_writes(
     root = make_root(tmp_path / "in")
     for executor in ("inline", "ray"):
         how = ("--ray-transfer", transfer) if executor == "ray" else ()
-        code, _, err = run_cli(
-            "voxelize",
-            root,
-            "--seq",
-            "all",
-            "--out",
-            tmp_path / executor,
-            "--executor",
-            executor,
-            *how,
-            *FAST,
-        )
+        code, _, err = voxelize_all(run_cli, root, tmp_path / executor, "--executor", executor, *how)
         assert code == 0, err
     inline, ray = (contents(tmp_path / name) for name in ("inline", "ray"))
     inline.pop("run_summary.json"), ray.pop("run_summary.json")
@@ -71,18 +60,8 @@ def test_an_error_in_a_ray_task_is_one_line(
     root = make_root(tmp_path / "in")
     scan = root / "02" / "velodyne" / "000001.bin"
     write_scan(scan, np.full((451, 4), np.nan))  # read and gated in a Ray task
-    code, _, err = run_cli(
-        "voxelize",
-        root,
-        "--seq",
-        "all",
-        "--out",
-        tmp_path / "out",
-        "--executor",
-        "ray",
-        "--ray-transfer",
-        transfer,
-        *FAST,
+    code, _, err = voxelize_all(
+        run_cli, root, tmp_path / "out", "--executor", "ray", "--ray-transfer", transfer
     )
     assert code == 1
     assert [line for line in err.splitlines() if line.startswith("error")] == [
