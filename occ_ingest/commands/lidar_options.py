@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from occ_ingest.errors import ConfigError
+from occ_ingest.errors import ConfigError, OccIngestError
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -411,7 +411,6 @@ def convert_with_progress(
     from rich.table import Table
 
     from converters.voxelize import run_sequences
-    from occ_ingest.errors import OccIngestError
     from occ_ingest.execution import make_executor
 
     name = seq or source.name
@@ -472,18 +471,22 @@ class SequenceOutcome:
     error: str | None = None
     seconds: float = 0.0
 
+    def fail(self, err: OccIngestError) -> str:
+        """Record ``err`` (on one line); return the line to print."""
+        self.error = " ".join(str(err).split())
+        return f"error: sequence {self.seq}: {self.error}"
+
 
 def convert_sequences(
     names: list[str], open_one: Callable[[str], ScanSource], options: VoxelizeOptions, command: str
 ) -> int:
-    """Voxelize several sequences, one after the other (each with every worker), in one progress
-    display. A sequence with bad input fails alone: its error line is printed and the others are
-    converted. Prints a summary table and writes ``OUT/run_summary.json``; returns the exit code
-    (1 when any sequence failed)."""
+    """Voxelize several sequences through one executor, their frames side by side
+    (``run_sequences``), in one progress display. A sequence with bad input fails alone: its error
+    line is printed and the others are converted. Prints a summary table and writes
+    ``OUT/run_summary.json``; returns the exit code (1 when any sequence failed)."""
     from rich.console import Console
     from rich.table import Table
 
-    from occ_ingest.errors import OccIngestError
     from occ_ingest.execution import make_executor
     from occ_ingest.manifest import write_manifest
 
@@ -500,8 +503,7 @@ def convert_sequences(
         try:
             sources[name] = open_one(name)
         except OccIngestError as err:
-            outcomes[name].error = " ".join(str(err).split())
-            console.print(f"error: sequence {name}: {outcomes[name].error}", markup=False, highlight=False)
+            console.print(outcomes[name].fail(err), markup=False, highlight=False)
     from converters.voxelize import output_frames, run_sequences
 
     total = sum(len(output_frames(len(s), config.stride, config.frames)) for s in sources.values())
@@ -516,10 +518,7 @@ def convert_sequences(
             outcome = outcomes[order[k]]
             outcome.seconds = seconds
             if isinstance(result, OccIngestError):
-                outcome.error = " ".join(str(result).split())
-                console.print(
-                    f"error: sequence {outcome.seq}: {outcome.error}", markup=False, highlight=False
-                )
+                console.print(outcome.fail(result), markup=False, highlight=False)
             else:
                 outcome.result = result
     table = Table(title=f"{command}: {len(names)} sequences -> {options.out}")
