@@ -10,9 +10,10 @@ otherwise.
 - :func:`compute` (pure): one frame's grids from its gated scans and the poses.
 - :class:`FrameWorker`: what an executor runs per frame (reads and gates the window's scans,
   keeping a sliding window of them from frame to frame, then :func:`compute`).
-- :func:`run`: the named steps of a conversion; the executor (``occ_ingest.executors``) decides
-  where frames are computed, the results come back in frame order and are written here, so the
-  bytes written never depend on it.
+- :class:`SequenceRun`: the named steps of one sequence's conversion; the executor
+  (``occ_ingest.executors``) decides where frames are computed, the results come back in frame
+  order and are written here, so the bytes written never depend on it. :func:`run` converts one
+  sequence, :func:`run_sequences` several through one executor, their frames side by side.
 """
 
 from __future__ import annotations
