@@ -42,6 +42,7 @@ if TYPE_CHECKING:
     from occ_ingest.converters.stereo.bag2kitti import Bag2KittiConfig, Bag2KittiResult
     from occ_ingest.converters.stereo.zed_video import Zed2KittiConfig, Zed2KittiResult
     from occ_ingest.evaluation.evaluate import EvalConfig
+    from occ_ingest.pipeline.cameras import CameraConfig
     from occ_ingest.view.live import RerunTargets
     from occ_ingest.view.viewer import RerunRecorder
 
@@ -57,12 +58,16 @@ def open_source(
     topic: str | None = None,
     meta: str | Path | None = None,
     labels: str | Path | None = None,
+    tf_lidar_frame: str | None = None,
+    pose_frame: str | None = None,
 ) -> OpenSource:
     """Open a LiDAR recording as ``voxelize`` / ``extract`` do: a SemanticKITTI/STU folder, an Ouster
     ``.pcap``/``.osf``, or a ROS 1/2 bag (``source`` None: recognised from the path).
 
     ``seq`` picks a sequence of a dataset folder, ``topic`` a bag's LiDAR topic, ``meta`` the Ouster
-    metadata JSON, ``labels`` a folder of ``NNNNNN.label`` files. The source is a context manager:
+    metadata JSON, ``labels`` a folder of ``NNNNNN.label`` files; ``tf_lidar_frame`` and
+    ``pose_frame`` name a bag's TF frames of the LiDAR and of its trajectory (``--tf-lidar-frame``,
+    ``--pose-frame``: ``VoxelizeConfig(poses="tf")``). The source is a context manager:
     ``with open_source(...) as s:`` closes its files at the end (a source left open closes itself
     when garbage-collected).
     """
@@ -73,6 +78,8 @@ def open_source(
         meta=None if meta is None else Path(meta),
         labels=None if labels is None else Path(labels),
         sequence=seq,
+        tf_lidar_frame=tf_lidar_frame,
+        pose_frame=pose_frame,
     )
     return cast(OpenSource, open_registered(Path(path), options, source))
 
@@ -83,6 +90,7 @@ def voxelize(
     *,
     seq: str | None = None,
     config: VoxelizeConfig | None = None,
+    cameras: CameraConfig | str | Sequence[str] | None = None,
     execution: ExecutionConfig | None = None,
     force: bool = False,
     rerun: str | Path | RerunTargets | None = None,
@@ -96,25 +104,37 @@ def voxelize(
     defaults, the reference release config with deskewing), ``execution`` (default: threads, one
     per core up to 8). ``rerun``: also log the frames to this ``.rrd``; ``recorder``: to a
     :class:`~occ_ingest.view.viewer.RerunRecorder` of your own. Reruns resume as the command does.
+
+    ``cameras`` (``--camera`` and the other camera options): None, the command's default, uses the
+    recording's only image topic or left/right pair (bags) or its ``image_2/`` (+ ``image_3/``,
+    KITTI folders); a topic or folder name, or two (a stereo pair: ``image_2``, ``image_3``);
+    ``"none"``: no camera; or a :class:`~occ_ingest.pipeline.cameras.CameraConfig` with the other
+    options (``calib``, ``tf_lidar_frame``, ``tf_camera_frame``, ``max_offset_s``, ``grid_frame``,
+    ``kitti_size``). With a camera each output frame is paired with a camera frame and its grid built
+    at the camera's stamp; ``image_2`` (+ ``image_3``), ``calib.txt`` and ``times.txt`` follow.
     """
+    from occ_ingest.converters.stereo.rig import open_camera_run
     from occ_ingest.execution.config import make_executor
     from occ_ingest.pipeline.batch import PRELOAD, convert_sequence
     from occ_ingest.pipeline.voxelize import output_frames
 
     config = config or VoxelizeConfig()
+    camera_config = _camera_config(cameras)
     if isinstance(source, str | Path):
-        with open_source(source, seq=seq) as opened:
+        with open_source(source, seq=seq, tf_lidar_frame=camera_config.tf_lidar_frame) as opened:
             return voxelize(
                 opened,
                 out,
                 seq=seq,
                 config=config,
+                cameras=camera_config,
                 execution=execution,
                 force=force,
                 rerun=rerun,
                 recorder=recorder,
                 progress=progress,
             )
+    camera_run, _ = open_camera_run(source, camera_config)  # (the manifest's cameras section says which)
     n_frames = len(output_frames(len(source), config.stride, config.frames))
     executor = make_executor(execution or ExecutionConfig(), n_jobs=n_frames, preload=PRELOAD)
     try:
@@ -128,9 +148,21 @@ def voxelize(
             rerun=_targets(rerun),
             recorder=recorder,
             progress=progress,
+            cameras=camera_run,
         )
     finally:
         executor.close()
+
+
+def _camera_config(cameras: CameraConfig | str | Sequence[str] | None) -> CameraConfig:
+    """``voxelize(cameras=...)`` as a config (None: the recording's own camera, as the command)."""
+    from occ_ingest.pipeline.cameras import CameraConfig
+
+    if isinstance(cameras, CameraConfig):
+        return cameras
+    if cameras is None:
+        return CameraConfig()
+    return CameraConfig(cameras=(cameras,) if isinstance(cameras, str) else tuple(cameras))
 
 
 def _targets(rerun: str | Path | RerunTargets | None) -> RerunTargets | None:

@@ -121,6 +121,34 @@ class HasPoses(Protocol):
         ...
 
 
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """The LiDAR's motion recorded beside the scans (a bag's ``/tf`` from a fixed frame).
+
+    Attributes:
+        knots_ns: (K,) int64 strictly increasing stamps of the recorded samples (the scans' clock).
+        T_fixed_lidar: (K, 4, 4) the LiDAR's pose in the fixed frame at each knot, metres.
+        scan_stamps_ns: (N,) int64 the instant of each scan's pose (its message's ``header.stamp``),
+            one per scan.
+        origin: where it comes from, for messages and the manifest (``TF odom -> os_sensor``).
+    """
+
+    knots_ns: NDArray[np.int64]
+    T_fixed_lidar: NDArray[np.float64]
+    scan_stamps_ns: NDArray[np.int64]
+    origin: str
+
+
+@runtime_checkable
+class HasTrajectory(Protocol):
+    """A LiDAR trajectory recorded with the scans (a bag's ``/tf`` odometry)."""
+
+    def trajectory(self, *, required: bool = False) -> Trajectory | None:
+        """The trajectory, or None when the recording has none (``required``: raise instead,
+        naming what is missing; a frame the user named and that is missing always raises)."""
+        ...
+
+
 @runtime_checkable
 class HasCalib(Protocol):
     """A KITTI ``calib.txt`` of the recording."""
@@ -161,12 +189,16 @@ class SourceOptions:
         meta: Ouster sensor metadata JSON (None: the file beside the recording).
         labels: folder of ``NNNNNN.label`` files for a labelled recording (one per scan).
         sequence: sequence name inside a dataset folder (SemanticKITTI/STU layout).
+        tf_lidar_frame: a bag's TF frame of the LiDAR (None: its messages' ``header.frame_id``).
+        pose_frame: a bag's fixed TF frame its trajectory is read in (None: odom, map or world).
     """
 
     topic: str | None = None
     meta: Path | None = None
     labels: Path | None = None
     sequence: str | None = None
+    tf_lidar_frame: str | None = None
+    pose_frame: str | None = None
 
 
 @runtime_checkable

@@ -53,8 +53,8 @@ from occ_ingest.converters.lidar.ouster import (
     scan_labels,
 )
 from occ_ingest.converters.ros.bag import BagSource, header_stamp_ns, list_topics
-from occ_ingest.errors import FormatError, InputError
-from occ_ingest.scan_source import ClosingSource, Scan, SourceOptions
+from occ_ingest.errors import CalibrationError, FormatError, InputError
+from occ_ingest.scan_source import ClosingSource, Scan, SourceOptions, Trajectory
 
 POINTCLOUD2_TYPE = "sensor_msgs/msg/PointCloud2"
 # sensor_msgs/PointField datatypes INT8 .. FLOAT64.
@@ -198,11 +198,16 @@ class PointCloud2BagSource(ClosingSource):
         count: int,
         labels: Path | None = None,
         seen: list[_Message] | None = None,
+        tf_frames: tuple[str | None, str | None] = (None, None),
     ) -> None:
         self.name = bag.name
         self.topic = topic
         self._bag = bag
         self._labels = labels
+        self._tf_frames = (
+            tf_frames  # (LiDAR frame, fixed frame) named by the user (--tf-lidar-frame, --pose-frame)
+        )
+        self._trajectory: Trajectory | None = None
         self._where = f"{bag.label} {topic}"
         self._count = count
         self._seen: list[_Message] = [] if seen is None else seen
@@ -212,7 +217,8 @@ class PointCloud2BagSource(ClosingSource):
             raise InputError(f"{self._where}: topic has no messages")
 
     def __reduce__(self) -> tuple[object, tuple[object, ...]]:
-        return _reopen_cloud_bag, (self._bag.paths, self.topic, self._count, self._labels, list(self._seen))
+        state = (self._bag.paths, self.topic, self._count, self._labels, list(self._seen), self._tf_frames)
+        return _reopen_cloud_bag, state
 
     def __len__(self) -> int:
         return self._count
@@ -263,13 +269,57 @@ class PointCloud2BagSource(ClosingSource):
         return decode_cloud(msg, f"{self._where} message {index}", self._labels, index)
 
     def describe(self) -> dict[str, object]:
+        named = dict(zip(("tf_lidar_frame", "pose_frame"), self._tf_frames, strict=True))
         return {
             "kind": "pointcloud2-bag",
             "path": [str(p) for p in self._bag.paths],
             "topic": self.topic,
             "scans": len(self),
             "labels": None if self._labels is None else str(self._labels),
+            **{key: value for key, value in named.items() if value is not None},
         }
+
+    def trajectory(self, *, required: bool = False) -> Trajectory | None:
+        """The LiDAR's trajectory in the bag's TF (:func:`occ_ingest.converters.ros.tf.lidar_trajectory`:
+        the LiDAR frame is ``header.frame_id`` unless named, the fixed frame odom, map or world unless
+        named), at the messages' ``header.stamp``; read once.
+
+        Raises:
+            CalibrationError: a named frame missing, or ``required`` and no trajectory (the TF tree
+                is listed).
+        """
+        if self._trajectory is None:
+            self._trajectory = self._read_trajectory(required)
+        return self._trajectory
+
+    def _read_trajectory(self, required: bool) -> Trajectory | None:
+        from occ_ingest.converters.ros.camera import lidar_frame_id, read_tf, tf_tree
+        from occ_ingest.converters.ros.tf import LIDAR_FIXED_FRAMES, lidar_trajectory
+
+        named_lidar, named_fixed = self._tf_frames
+        lidar_frame = named_lidar or lidar_frame_id(self._bag, self.topic) or ""
+        buffer = read_tf(self._bag)
+        if not buffer.frames() and not (required or named_lidar or named_fixed):
+            return None  # no TF at all: nothing else to read
+        messages = self._bag.raw_messages([self.topic])
+        try:
+            stamps = [header_stamp_ns(raw, self._bag.is_ros1) for _, _, raw in messages]
+        finally:
+            messages.close()
+        tree = tf_tree(buffer)
+        try:
+            found = lidar_trajectory(
+                buffer, lidar_frame, stamps, named_fixed, lidar_named=named_lidar is not None, tree=tree
+            )
+        except CalibrationError as err:
+            raise CalibrationError(f"{self._where}: {err}") from err
+        if found is None and required:
+            raise CalibrationError(
+                f"{self._where}: no TF path from {' / '.join(LIDAR_FIXED_FRAMES)} to the LiDAR frame "
+                f"{lidar_frame!r} through /tf (name them with --pose-frame / --tf-lidar-frame); "
+                f"TF tree: {tree}"
+            )
+        return found
 
     def close(self) -> None:
         if self._cursor is not None:  # finish rosbags' reading generator while its reader is open
@@ -279,9 +329,14 @@ class PointCloud2BagSource(ClosingSource):
 
 
 def _reopen_cloud_bag(
-    paths: list[Path], topic: str, count: int, labels: Path | None, seen: list[_Message]
+    paths: list[Path],
+    topic: str,
+    count: int,
+    labels: Path | None,
+    seen: list[_Message],
+    tf_frames: tuple[str | None, str | None],
 ) -> PointCloud2BagSource:
-    return PointCloud2BagSource(BagSource(paths).__enter__(), topic, count, labels, seen)
+    return PointCloud2BagSource(BagSource(paths).__enter__(), topic, count, labels, seen, tf_frames)
 
 
 def open_rosbag_lidar(path: Path, options: SourceOptions) -> PointCloud2BagSource | OusterPacketBagSource:
@@ -320,7 +375,8 @@ def open_rosbag_lidar(path: Path, options: SourceOptions) -> PointCloud2BagSourc
         topic = chosen[0]
         if topic.msgtype == PACKET_TYPE:
             return open_ouster_bag(bag, topic.topic, options)
-        return PointCloud2BagSource(bag, topic.topic, topic.count, options.labels)
+        tf_frames = (options.tf_lidar_frame, options.pose_frame)
+        return PointCloud2BagSource(bag, topic.topic, topic.count, options.labels, tf_frames=tf_frames)
     except BaseException:
         bag.__exit__()
         raise

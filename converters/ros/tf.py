@@ -18,9 +18,12 @@ from numpy.typing import NDArray
 
 from occ_ingest.errors import CalibrationError
 from occ_ingest.kernel.se3 import interpolate_poses
+from occ_ingest.scan_source import Trajectory
 
 F64 = NDArray[np.float64]
 FIXED_FRAMES = ("odom", "map")  # default fixed frames, in order of preference
+LIDAR_FIXED_FRAMES = ("odom", "map", "world")  # those a LiDAR trajectory is looked for in
+SWEEP_MARGIN_NS = 200_000_000  # trajectory samples kept beyond the first / last scan stamp (2 sweeps)
 COVER_TOLERANCE_NS = 50_000_000  # query stamps may lie this far outside the samples (held constant)
 
 
@@ -134,11 +137,13 @@ class TfBuffer:
         return out
 
 
-def fixed_frame(buffer: TfBuffer, camera_frame: str, wanted: str | None = None) -> str | None:
+def fixed_frame(
+    buffer: TfBuffer, camera_frame: str, wanted: str | None = None, candidates: Sequence[str] = FIXED_FRAMES
+) -> str | None:
     """The fixed frame whose chain to ``camera_frame`` gives the camera motion: ``wanted``, else the
-    first of :data:`FIXED_FRAMES` present in TF with a chain through at least one dynamic edge."""
+    first of ``candidates`` present in TF with a chain through at least one dynamic edge."""
     frames = buffer.frames()
-    for name in [wanted] if wanted else FIXED_FRAMES:
+    for name in [wanted] if wanted else candidates:
         if name not in frames:
             continue
         try:
@@ -148,3 +153,58 @@ def fixed_frame(buffer: TfBuffer, camera_frame: str, wanted: str | None = None) 
         if wanted or any((p, c) in set(buffer.dynamic_edges) for p, c, _ in edges):
             return name
     return None
+
+
+def lidar_trajectory(
+    buffer: TfBuffer,
+    lidar_frame: str,
+    scan_stamps_ns: Sequence[int],
+    wanted: str | None = None,
+    *,
+    lidar_named: bool = False,
+    tree: str = "",
+) -> Trajectory | None:
+    """The LiDAR's trajectory from TF: ``T_fixed_lidar`` at the scan stamps and at every sample of
+    the chain's dynamic edges from a sweep before the first scan to a sweep after the last, in the
+    fixed frame ``wanted`` or the first of :data:`LIDAR_FIXED_FRAMES` with a chain through a
+    dynamic edge; None when there is none (and nothing was named).
+
+    Raises:
+        CalibrationError: ``wanted`` (or ``lidar_frame`` when ``lidar_named``) missing from TF,
+            ``wanted`` without a chain to the LiDAR, or samples that do not cover the scan stamps
+            (``tree``, the TF tree, is appended to the message).
+    """
+    frames = buffer.frames()
+    if wanted is not None and wanted not in frames:
+        raise CalibrationError(
+            f"frame {wanted!r} is not in the recording's TF (name the fixed frame with --pose-frame); "
+            f"TF tree: {tree}"
+        )
+    if lidar_frame not in frames:
+        if wanted is None and not lidar_named:
+            return None
+        raise CalibrationError(
+            f"frame {lidar_frame!r} is not in the recording's TF (name the LiDAR's with --tf-lidar-frame); "
+            f"TF tree: {tree}"
+        )
+    fixed = fixed_frame(buffer, lidar_frame, wanted, LIDAR_FIXED_FRAMES)
+    if fixed is None:
+        if wanted is None:
+            return None
+        raise CalibrationError(
+            f"no TF path from {wanted!r} to the LiDAR frame {lidar_frame!r}; TF tree: {tree}"
+        )
+    stamps = np.asarray(scan_stamps_ns, np.int64)
+    dynamic = set(buffer.dynamic_edges)
+    edges = [buffer.samples(p, c)[0] for p, c, _ in buffer.path(fixed, lidar_frame) if (p, c) in dynamic]
+    lo = max([int(stamps.min()) - SWEEP_MARGIN_NS, *(int(e[0]) for e in edges)])
+    hi = min([int(stamps.max()) + SWEEP_MARGIN_NS, *(int(e[-1]) for e in edges)])
+    samples = np.concatenate(edges)
+    knots = np.unique(np.concatenate([samples[(samples >= lo) & (samples <= hi)], stamps]))
+    try:
+        T = buffer.chain_at(fixed, lidar_frame, knots.tolist())
+    except CalibrationError as err:
+        raise CalibrationError(f"{err} (the scans' stamps; --poses kiss-icp does without TF)") from err
+    return Trajectory(
+        knots_ns=knots, T_fixed_lidar=T, scan_stamps_ns=stamps, origin=f"TF {fixed} -> {lidar_frame}"
+    )

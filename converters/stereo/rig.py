@@ -29,6 +29,7 @@ from occ_ingest.scan_source import CameraStream, ScanSource
 
 if TYPE_CHECKING:
     from occ_ingest.converters.lidar.folder import FolderSource
+    from occ_ingest.pipeline.cameras import CameraRun
 
 F64 = NDArray[np.float64]
 STEREO_MAX_DT_NS = 5_000_000  # left/right frames of one pair: stamps within 5 ms (as bag2kitti)
@@ -261,6 +262,48 @@ def open_camera_rig(
             f"--camera: {path} is a {kind} recording, which holds no camera (bags and sequence folders do)"
         )
     return None, []
+
+
+def open_camera_run(
+    source: ScanSource, config: CameraConfig, path: Path | None = None
+) -> tuple[CameraRun | None, list[str]]:
+    """The cameras of ``source``'s recording as a run uses them (``SequenceRun(cameras=...)``) and
+    the notes saying which were chosen (:func:`open_camera_rig`); (None, []) without a camera.
+    ``path``: the recording (default: the source's own file or folder).
+
+    Raises:
+        ConfigError: camera options (``--calib``, ``--tf-camera-frame``, ``--max-camera-offset``,
+            ``--grid-frame camera``, ``--kitti-size``) on a recording without a camera; see
+            :func:`open_camera_rig`.
+    """
+    from occ_ingest.pipeline.cameras import CameraRun
+
+    path = path if path is not None else recording_path(source)
+    rig: CameraRig | None = None
+    notes: list[str] = []
+    if path is not None:
+        rig, notes = open_camera_rig(path, source, config)
+    elif config.cameras and config.cameras != ("none",):
+        raise ConfigError(f"--camera: {source.name} is not a recording that holds cameras")
+    lidar_only = CameraConfig(cameras=config.cameras, tf_lidar_frame=config.tf_lidar_frame)
+    if rig is None and config != lidar_only:
+        raise ConfigError(
+            "--calib, --tf-camera-frame, --max-camera-offset, --grid-frame camera and --kitti-size "
+            "need a camera (the recording has none, or --camera none)"
+        )
+    return (None if rig is None else CameraRun(rig, config)), notes
+
+
+def recording_path(source: ScanSource) -> Path | None:
+    """The file or folder ``source`` reads (a sequence folder, a bag), from what it describes."""
+    from occ_ingest.converters.lidar.folder import FolderSource
+
+    if isinstance(source, FolderSource):
+        return source.path
+    described = source.describe().get("path")
+    if isinstance(described, list) and described:
+        return Path(described[0])
+    return Path(described) if isinstance(described, str) else None
 
 
 def _bag_rig(path: Path, source: ScanSource, config: CameraConfig) -> tuple[CameraRig | None, list[str]]:

@@ -94,9 +94,10 @@ SHARED_OPTIONS = (
             str,
             typer.Option(
                 "--poses",
-                help="kiss-icp (LiDAR odometry) or file (the recording's poses: <seq>/poses.txt, KITTI "
-                "camera convention with the input calib Tr). Default: file when there are poses, else "
-                "kiss-icp.",
+                help="kiss-icp (LiDAR odometry), file (the recording's poses: <seq>/poses.txt, KITTI "
+                "camera convention with the input calib Tr) or tf (a bag's /tf trajectory of the LiDAR "
+                "from a fixed frame: odom, map or world, or --pose-frame). Default: file when there are "
+                "poses, else tf when the bag's TF has that trajectory, else kiss-icp.",
                 rich_help_panel=PANEL_AGG,
             ),
         ],
@@ -438,11 +439,15 @@ def convert_with_progress(
 
 
 def convert_sequences(
-    names: list[str], open_one: Callable[[str], ScanSource], options: VoxelizeOptions, command: str
+    names: list[str],
+    open_one: Callable[[str], ScanSource],
+    options: VoxelizeOptions,
+    command: str,
+    open_cameras: Callable[[str, ScanSource], CameraRun | None] | None = None,
 ) -> int:
-    """Voxelize several sequences (``occ_ingest.pipeline.batch.convert_sequences``) in one progress
-    display, printing each failing sequence's error line as it happens, then a summary table;
-    returns the exit code (1 when any sequence failed)."""
+    """Voxelize several sequences (``occ_ingest.pipeline.batch.convert_sequences``; ``open_cameras``:
+    each one's cameras) in one progress display, printing each failing sequence's error line as it
+    happens, then a summary table; returns the exit code (1 when any sequence failed)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -467,6 +472,7 @@ def convert_sequences(
                 progress=bars,
                 on_failure=lambda line: console.print(line, markup=False, highlight=False),
                 on_total=lambda total: bars.set_total(len(names), total),
+                open_cameras=open_cameras,
             )
     table = Table(title=f"{command}: {len(names)} sequences -> {options.out}")
     for column in ("sequence", "written", "kept", "skipped", "anomaly voxels", "s/frame", "status"):

@@ -58,11 +58,26 @@ LabelsOption = Annotated[
 
 
 def open_cli_source(
-    path: Path, seq: str | None, source: str | None, topic: str | None, meta: Path | None, labels: Path | None
+    path: Path,
+    seq: str | None,
+    source: str | None,
+    topic: str | None,
+    meta: Path | None,
+    labels: Path | None,
+    *,
+    tf_lidar_frame: str | None = None,
+    pose_frame: str | None = None,
 ) -> ScanSource:
     """Open SOURCE with the command line's source options."""
     from occ_ingest.converters.lidar.registry import open_source
     from occ_ingest.scan_source import SourceOptions
 
-    options = SourceOptions(topic=topic, meta=meta, labels=labels, sequence=seq)
+    options = SourceOptions(
+        topic=topic,
+        meta=meta,
+        labels=labels,
+        sequence=seq,
+        tf_lidar_frame=tf_lidar_frame,
+        pose_frame=pose_frame,
+    )
     return open_source(path, options, source)

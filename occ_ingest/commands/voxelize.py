@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -36,6 +36,10 @@ from occ_ingest.errors import ConfigError
 from occ_ingest.pipeline.batch import parse_sequences
 from occ_ingest.pipeline.cameras import CameraConfig
 
+if TYPE_CHECKING:
+    from occ_ingest.pipeline.cameras import CameraRun
+    from occ_ingest.scan_source import ScanSource
+
 PANEL_CAMERA = "Cameras (image_2 / image_3, calib.txt, times.txt at the camera's stamp)"
 CameraOption = Annotated[
     list[str] | None,
@@ -61,7 +65,7 @@ TfLidarOption = Annotated[
     str | None,
     typer.Option(
         "--tf-lidar-frame",
-        help="TF frame of the LiDAR (default: its messages' header.frame_id).",
+        help="TF frame of the LiDAR, for Tr and the poses from /tf (default: its messages' header.frame_id).",
         rich_help_panel=PANEL_CAMERA,
     ),
 ]
@@ -122,6 +126,15 @@ def voxelize(
             rich_help_panel=PANEL_AGG,
         ),
     ] = True,
+    pose_frame: Annotated[
+        str | None,
+        typer.Option(
+            "--pose-frame",
+            help="Fixed TF frame a bag's LiDAR trajectory is read in (--poses tf; default: the first "
+            "of odom, map, world with a /tf path to the LiDAR frame).",
+            rich_help_panel=PANEL_AGG,
+        ),
+    ] = None,
     boxes: BoxesOption = None,
     boxes_format: BoxesFormatOption = "auto",
     boxes_calib: BoxesCalibOption = None,
@@ -137,11 +150,11 @@ def voxelize(
     """Voxelize a LiDAR recording into VAA-STU / SemanticKITTI scene-completion voxels.
 
     The same pipeline and defaults as occ-ingest stu (the reference release config) for any source:
-    aggregates each output scan with its future scans (the recording's poses or kiss-icp), votes the
-    majority raw label per voxel, traces .occluded/.invalid from the sensor origins and writes
-    OUT/<seq>/voxels, OUT/labels/<seq>/*_1_{1,2,8}.npy, calib.txt, poses.txt and manifest.json.
-    SOURCE is recognised from the path: a SemanticKITTI/STU folder, an Ouster .pcap or .osf, a ROS 1,
-    ROS 2 or MCAP bag.
+    aggregates each output scan with its future scans (the recording's poses, a bag's /tf odometry,
+    else kiss-icp), votes the majority raw label per voxel, traces .occluded/.invalid from the
+    sensor origins and writes OUT/<seq>/voxels, OUT/labels/<seq>/*_1_{1,2,8}.npy, calib.txt,
+    poses.txt and manifest.json. SOURCE is recognised from the path: a SemanticKITTI/STU folder, an
+    Ouster .pcap or .osf, a ROS 1, ROS 2 or MCAP bag.
 
     Reruns resume; --jobs / --executor choose where frames are computed (the bytes written do not
     depend on it). --seq all or --seq 125,144-148 converts several sequences of a dataset folder; one
@@ -150,7 +163,7 @@ def voxelize(
     With a camera (a bag's image topic or left/right pair, a KITTI folder's image_2/), each output
     frame is paired with the nearest camera frame and its grid is built in the LiDAR frame at the
     camera's stamp; OUT/<seq>/image_2 (+ image_3), calib.txt (Tr from TF, P2 = [K | 0]) and
-    times.txt (camera stamps) follow.
+    times.txt (camera stamps) follow, for each sequence of a --seq list too.
 
     --boxes FILE labels the points with 3D boxes first (anomalies in your own drive, see
     occ-ingest boxes template).
@@ -162,42 +175,57 @@ def voxelize(
     """
     options = dataclasses.replace(options, deskew=deskew)
     options.config(), options.execution()  # bad options fail before the source is read
+    if pose_frame is not None and options.poses in ("kiss-icp", "file"):
+        raise ConfigError(f"--pose-frame reads the poses from /tf: it needs --poses tf (not {options.poses})")
     names = None if seq is None else parse_sequences(seq, lambda: list(find_sequences(source)))
     if names is not None and boxes is not None:
         raise ConfigError("--boxes labels one recording: give one --seq")
+    camera_config = _camera_config(
+        camera, calib, tf_lidar_frame, tf_camera_frame, max_camera_offset, grid_frame, kitti_size
+    )
     if names is not None:
-        if camera:
-            raise ConfigError("--camera converts one sequence; choose it with --seq NAME")
         return convert_sequences(
             names,
-            lambda name: open_cli_source(source, name, source_name, topic, meta, labels),
+            lambda name: open_cli_source(
+                source,
+                name,
+                source_name,
+                topic,
+                meta,
+                labels,
+                tf_lidar_frame=tf_lidar_frame,
+                pose_frame=pose_frame,
+            ),
             options,
             "occ-ingest voxelize",
+            open_cameras=lambda name, opened: _sequence_cameras(name, opened, camera_config),
         )
     if seq is not None:  # else the source's name, checked once it is open (before any work too)
         from occ_ingest.pipeline.batch import check_outputs
 
         check_outputs(options.out, [seq], rerun=options.rerun_targets(), force=options.force)
-    camera_config = _camera_config(
-        camera, calib, tf_lidar_frame, tf_camera_frame, max_camera_offset, grid_frame, kitti_size
+    opened = open_cli_source(
+        source, seq, source_name, topic, meta, labels, tf_lidar_frame=tf_lidar_frame, pose_frame=pose_frame
     )
-    opened = open_cli_source(source, seq, source_name, topic, meta, labels)
-    from occ_ingest.converters.stereo.rig import open_camera_rig
-    from occ_ingest.pipeline.cameras import CameraRun
+    from occ_ingest.converters.stereo.rig import open_camera_run
 
-    rig, notes = open_camera_rig(source, opened, camera_config)
+    cameras, notes = open_camera_run(opened, camera_config, source)
     for note in notes:
         typer.echo(f"note: {note}", err=True)
-    if rig is None and camera_config != CameraConfig(cameras=camera_config.cameras):
-        raise ConfigError(
-            "--calib, --tf-*-frame, --max-camera-offset, --grid-frame camera and --kitti-size "
-            "need a camera (the recording has none, or --camera none)"
-        )
-    cameras = None if rig is None else CameraRun(rig, camera_config)
     labelling = open_box_labelling(boxes, opened, boxes_format, boxes_calib, ground_margin)
     options = dataclasses.replace(options, boxes=labelling)
     convert_with_progress(opened, options, "occ-ingest voxelize", seq=seq, cameras=cameras)
     return 0
+
+
+def _sequence_cameras(name: str, source: ScanSource, config: CameraConfig) -> CameraRun | None:
+    """The cameras of sequence ``name`` of a batch (printing which, as for one sequence)."""
+    from occ_ingest.converters.stereo.rig import open_camera_run
+
+    cameras, notes = open_camera_run(source, config)
+    for note in notes:
+        typer.echo(f"note: sequence {name}: {note}", err=True)
+    return cameras
 
 
 def _camera_config(

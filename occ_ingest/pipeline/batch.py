@@ -210,9 +210,11 @@ def convert_sequences(
     progress: BatchProgress | None = None,
     on_failure: Callable[[str], None] | None = None,
     on_total: Callable[[int], None] | None = None,
+    open_cameras: Callable[[str, ScanSource], CameraRun | None] | None = None,
 ) -> list[SequenceOutcome]:
-    """Voxelize the sequences ``names`` (each opened by ``open_source``) into ``out_root`` through
-    one executor, their frames side by side (:func:`run_sequences`). A sequence with bad input
+    """Voxelize the sequences ``names`` (each opened by ``open_source``, its cameras, if any, by
+    ``open_cameras(name, source)``: see :class:`SequenceRun`) into ``out_root`` through one
+    executor, their frames side by side (:func:`run_sequences`). A sequence with bad input
     fails alone: ``on_failure`` gets its error line as it happens, and the others are converted.
     ``on_total`` gets the number of output frames once the sources are open. Writes
     ``out_root/run_summary.json``; returns the outcomes in the order of ``names``."""
@@ -228,9 +230,12 @@ def convert_sequences(
             on_failure(line)
 
     sources: dict[str, ScanSource] = {}
+    cameras: dict[str, CameraRun | None] = {}
     for name in names:  # all opened (validated) first: the total of frames is known
         try:
-            sources[name] = open_source(name)
+            opened = open_source(name)
+            cameras[name] = None if open_cameras is None else open_cameras(name, opened)
+            sources[name] = opened
         except OccIngestError as err:
             failed(outcomes[name], err)
     total = sum(len(output_frames(len(s), config.stride, config.frames)) for s in sources.values())
@@ -244,7 +249,15 @@ def convert_sequences(
                 progress(name, stage, done, total)
 
         return lambda stack: guarded_sequence(
-            stack, sources[name], out_root, config, name=name, force=force, command=command, progress=report
+            stack,
+            sources[name],
+            out_root,
+            config,
+            name=name,
+            force=force,
+            command=command,
+            progress=report,
+            cameras=cameras[name],
         )
 
     # One executor for the run: a process pool or Ray starts once, not per sequence, and the frames

@@ -16,8 +16,9 @@ the LiDAR frame at the camera's stamp, the images and calibration the networks r
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -27,8 +28,8 @@ from numpy.typing import NDArray
 
 from occ_ingest.calib.kitti import KittiCalib
 from occ_ingest.errors import ConfigError, InputError
-from occ_ingest.kernel.se3 import interpolate_poses
-from occ_ingest.scan_source import HasPoses, HasTimes, NamesScans, Scan, ScanSource
+from occ_ingest.kernel.se3 import interpolate_poses, poses_along
+from occ_ingest.scan_source import HasPoses, HasTimes, HasTrajectory, NamesScans, Scan, ScanSource, Trajectory
 
 F64 = NDArray[np.float64]
 GridFrame = Literal["lidar", "camera"]
@@ -292,6 +293,19 @@ class GridFrameSource:
     def poses_origin(self) -> str:
         return self.inner.poses_origin() if isinstance(self.inner, HasPoses) else self.inner.name
 
+    def trajectory(self, *, required: bool = False) -> Trajectory | None:
+        if not isinstance(self.inner, HasTrajectory):
+            if required:
+                raise InputError(
+                    f"{self.inner.name}: --poses tf needs a bag with /tf (this source has no TF)"
+                )
+            return None
+        recorded = self.inner.trajectory(required=required)
+        if recorded is None:
+            return None
+        T_fixed_grid = recorded.T_fixed_lidar @ np.linalg.inv(self.T_grid_lidar)
+        return dataclasses.replace(recorded, T_fixed_lidar=T_fixed_grid)
+
     def times(self) -> F64 | None:
         return self.inner.times() if isinstance(self.inner, HasTimes) else None
 
@@ -362,17 +376,30 @@ class CameraRun:
         deskewed: bool,
         stride: int,
         progress: Callable[[int, int], None] | None = None,
+        *,
+        pose_stamps_ns: NDArray[np.int64] | None = None,
+        frame_stamps_ns: Mapping[int, int] | None = None,
+        trajectory: tuple[NDArray[np.int64], F64] | None = None,
     ) -> None:
         """Pair ``frames`` with camera frames, interpolate their grids' poses, check the images.
+        ``deskewed``: kiss-icp deskewed the scans (each pose is at its scan's last point);
+        ``pose_stamps_ns``: the instant of each scan's pose when the poses say it (a recorded
+        trajectory's), else :func:`scan_stamps_ns`; ``frame_stamps_ns``: the LiDAR instant each
+        output frame is paired at, when it is not its pose's (a sweep's middle); ``trajectory``:
+        (knots (K,), ``T_world_lidar`` (K, 4, 4)) the grids' poses are interpolated on instead of
+        the scan poses (a recorded trajectory, beyond the last scan too).
 
         Raises:
             InputError: see :func:`pair_frames`; an image that cannot be decoded.
         """
-        stamps = scan_stamps_ns(source, range(len(poses)), deskewed)
+        if pose_stamps_ns is not None:
+            stamps = {i: int(pose_stamps_ns[i]) for i in range(len(poses))}
+        else:
+            stamps = scan_stamps_ns(source, range(len(poses)), deskewed)
         self.scan_stamps_ns = np.asarray([stamps[i] for i in range(len(poses))], np.int64)
         scan_period = float(np.median(np.diff(self.scan_stamps_ns))) * 1e-9 if len(poses) > 1 else None
         pairing = pair_frames(
-            {f: stamps[f] for f in frames},
+            {f: stamps[f] if frame_stamps_ns is None else frame_stamps_ns[f] for f in frames},
             self.rig.stamps_ns,
             self.config.max_offset_s,
             stride_period_s=None if scan_period is None else scan_period * stride,
@@ -387,7 +414,10 @@ class CameraRun:
             self.rig.load(k)  # decoded once before anything is written: a corrupt image fails here
             stamp = int(self.rig.stamps_ns[k])
             self.stamps_ns[frame] = stamp
-            self.anchors[frame] = pose_at(self.scan_stamps_ns, poses, frame, stamp)
+            if trajectory is None:
+                self.anchors[frame] = pose_at(self.scan_stamps_ns, poses, frame, stamp)
+            else:
+                self.anchors[frame] = poses_along(*trajectory, np.asarray([stamp], np.int64))[0]
             if progress is not None:
                 progress(done + 1, len(pairing.camera_of))
         self.pairing = pairing

@@ -48,7 +48,17 @@ from occ_ingest.kernel.boxes import BoxLabeller, BoxLabelling, BoxReport, box_re
 from occ_ingest.kernel.labelmap import load_label_map
 from occ_ingest.kernel.odometry import LidarOdometry, OdometryConfig, PoseJump, deskew, implausible_steps
 from occ_ingest.kernel.visibility import VISIBILITY_MODES, VisibilityMode, occluded_and_invalid
-from occ_ingest.scan_source import HasCalib, HasCamera, HasPoses, HasTimes, NamesScans, Scan, ScanSource
+from occ_ingest.scan_source import (
+    HasCalib,
+    HasCamera,
+    HasPoses,
+    HasTimes,
+    HasTrajectory,
+    NamesScans,
+    Scan,
+    ScanSource,
+    Trajectory,
+)
 
 if TYPE_CHECKING:
     from occ_ingest.pipeline.cameras import CameraRun
@@ -60,7 +70,8 @@ OCCUPIED_RAW_ID = 1
 """Raw id of every point of an unlabelled recording: each point counts as occupied (the ``geometry``
 label map's class 1), so its ``.bin``, ``.label`` and targets hold the scene's geometry."""
 LABELLED_MAP, UNLABELLED_MAP = "occood", "geometry"
-PoseSource = Literal["auto", "kiss-icp", "file"]
+PoseSource = Literal["auto", "kiss-icp", "file", "tf"]
+POSE_SOURCES = ("auto", "kiss-icp", "file", "tf")
 BinOccupancy = Literal["label", "any"]
 ProgressCallback = Callable[[str, int, int], None]
 
@@ -75,12 +86,14 @@ class VoxelizeConfig:
         future: scans after the current one aggregated into each frame (reference: 70).
         stride: an output frame every ``stride`` scans (reference: 5).
         scan_filter: per-scan range gate and ego box.
-        poses: ``file`` (the source's recorded poses), ``kiss-icp``, or ``auto`` (file when the
-            source has poses, else kiss-icp).
+        poses: ``file`` (the source's recorded poses), ``tf`` (a bag's ``/tf`` trajectory of the
+            LiDAR from a fixed frame, at the scan stamps), ``kiss-icp``, or ``auto`` (file when the
+            source has poses, else tf when its TF has a trajectory of the LiDAR, else kiss-icp).
         odometry: kiss-icp settings. ``odometry.deskew`` (default on, as ``occ-ingest voxelize``)
-            deskews scans that carry per-point times when the poses come from kiss-icp: kiss-icp
-            then estimates each scan's pose at its last
-            point, and the aggregated points are moved into that pose's frame (:func:`gate_scan`).
+            deskews scans that carry per-point times: with kiss-icp poses, kiss-icp estimates each
+            scan's pose at its last point and the points are moved into that pose's frame with its
+            motion (:class:`KissIcpDeskew`); with recorded poses (file, tf) each point is moved
+            along the recorded trajectory into the frame of its scan's pose (:class:`TrajectoryDeskew`).
         frames: (start, end) scan-index range of the output frames, end exclusive (None: to the
             last scan); None = all.
         label_map: built-in name or YAML path for the ``*_1_X.npy`` targets; None: ``occood`` for a
@@ -113,8 +126,8 @@ class VoxelizeConfig:
             raise ConfigError(f"future must be >= 0, got {self.future}")
         if self.stride < 1:
             raise ConfigError(f"stride must be >= 1, got {self.stride}")
-        if self.poses not in ("auto", "kiss-icp", "file"):
-            raise ConfigError(f"poses must be kiss-icp or file, got {self.poses!r}")
+        if self.poses not in POSE_SOURCES:
+            raise ConfigError(f"poses must be kiss-icp, file or tf, got {self.poses!r}")
         if self.visibility not in VISIBILITY_MODES:
             raise ConfigError(f"visibility must be one of {', '.join(VISIBILITY_MODES)}")
         if self.bin_occupancy not in ("label", "any"):
@@ -248,13 +261,62 @@ def deskewed_points(scan: Scan, motion: NDArray[np.float64], origin: str) -> NDA
     return moved
 
 
+@dataclass(frozen=True, eq=False)
+class KissIcpDeskew:
+    """Scans deskewed as kiss-icp deskewed them: into the LiDAR frame at the last point, with the
+    frame-to-frame motion (N, 4, 4) kiss-icp used for each (:func:`deskewed_points`)."""
+
+    motions: NDArray[np.float64]
+
+    def points(self, index: int, scan: Scan, origin: str) -> NDArray[np.float32]:
+        return deskewed_points(scan, self.motions[index], origin)
+
+
+@dataclass(frozen=True, eq=False)
+class TrajectoryDeskew:
+    """Scans deskewed along a recorded trajectory: each point, measured at its own time
+    (``time_s`` + its ``point_times``), is moved into the LiDAR frame at its scan's pose instant
+    (:func:`occ_ingest.kernel.se3.deskew_along`).
+
+    Attributes:
+        knots_ns: (K,) strictly increasing stamps of the trajectory's samples.
+        poses: (K, 4, 4) ``T_world_lidar`` at the knots (world = scan 0, as the run's poses).
+        scan_stamps_ns: (N,) the instant of each scan's pose.
+    """
+
+    knots_ns: NDArray[np.int64]
+    poses: NDArray[np.float64]
+    scan_stamps_ns: NDArray[np.int64]
+
+    def points(self, index: int, scan: Scan, origin: str) -> NDArray[np.float32]:
+        from occ_ingest.kernel.se3 import deskew_along
+
+        if scan.point_times is None:
+            raise InputError(f"{origin}: no per-point times to deskew the scan with (scan 0 has them)")
+        stamp = int(self.scan_stamps_ns[index])
+        finite = finite_rows(scan.points)
+        since_stamp = (scan.time_s - stamp * 1e-9) + scan.point_times[finite]
+        point_stamps = stamp + np.round(since_stamp * 1e9).astype(np.int64)
+        moved = scan.points.copy()
+        moved[finite] = deskew_along(scan.points[finite], point_stamps, self.knots_ns, self.poses, stamp)
+        return moved
+
+
+ScanDeskew = KissIcpDeskew | TrajectoryDeskew
+
+
 def gate_scan(
-    scan: Scan, scan_filter: ScanFilter, origin: str, motion: NDArray[np.float64] | None = None
+    scan: Scan,
+    scan_filter: ScanFilter,
+    origin: str,
+    motion: NDArray[np.float64] | None = None,
+    deskewed: NDArray[np.float32] | None = None,
 ) -> GatedScan:
     """Drop non-finite points and those the range gate and ego box reject; index the raw ids.
 
-    ``motion``: the kept points are taken deskewed (:func:`deskewed_points`); the gates apply to
-    the raw points, where the ego vehicle stays inside its box.
+    ``motion``: the kept points are taken deskewed with kiss-icp's motion (:func:`deskewed_points`);
+    ``deskewed``: the kept points are taken from these (N, 3) (e.g. :class:`TrajectoryDeskew`'s).
+    The gates apply to the raw points, where the ego vehicle stays inside its box.
     """
     xyz = scan.points
     n_raw = len(scan)
@@ -266,6 +328,8 @@ def gate_scan(
     keep = scan_filter.keep(xyz)  # non-finite rows fail the gates
     if motion is not None:
         xyz = deskewed_points(scan, motion, origin)
+    elif deskewed is not None:
+        xyz = deskewed
     kept_labels = labels[keep]
     # The distinct raw ids and each point's index among them (np.unique without its sort).
     values = np.flatnonzero(np.bincount(kept_labels))
@@ -388,35 +452,35 @@ WorkerState = tuple[
     ScanSource,
     NDArray[np.float64],
     VoxelizeConfig,
-    NDArray[np.float64] | None,
+    ScanDeskew | None,
     BoxLabeller | None,
     Mapping[int, NDArray[np.float64]] | None,
 ]
 
 
 class FrameWorker:
-    """What an executor runs per frame. Picklable: a process gets (source, poses, config, deskew
-    motions) once and builds its own :class:`ScanWindow`."""
+    """What an executor runs per frame. Picklable: a process gets (source, poses, config, how the
+    scans are deskewed) once and builds its own :class:`ScanWindow`."""
 
     def __init__(
         self,
         source: ScanSource,
         poses: NDArray[np.float64],
         config: VoxelizeConfig,
-        motions: NDArray[np.float64] | None = None,
+        deskew: ScanDeskew | None = None,
         labeller: BoxLabeller | None = None,
         anchors: Mapping[int, NDArray[np.float64]] | None = None,
     ) -> None:
         self.source = source
         self.poses = poses
         self.config = config
-        self.motions = motions
+        self.deskew = deskew
         self.labeller = labeller
         self.anchors = anchors  # frame -> the pose its grid is built in (a camera's instant)
         self._window = ScanWindow(self.load_input)
 
     def __getstate__(self) -> WorkerState:
-        return self.source, self.poses, self.config, self.motions, self.labeller, self.anchors
+        return self.source, self.poses, self.config, self.deskew, self.labeller, self.anchors
 
     def __setstate__(self, state: WorkerState) -> None:
         self.__init__(*state)  # type: ignore[misc]
@@ -436,15 +500,15 @@ class FrameWorker:
 
     def load_input(self, index: int) -> GatedScan:
         """Scan ``index`` read and gated."""
-        motion = None if self.motions is None else self.motions[index]
         scan, origin = self.source.scan(index), scan_origin(self.source, index)
+        deskewed = None if self.deskew is None else self.deskew.points(index, scan, origin)
         box_points: dict[int, int] = {}
         if self.labeller is not None:
-            # Boxes label the points where the pose puts them: deskewed when the pose is kiss-icp's.
-            placed = scan.points if motion is None else deskewed_points(scan, motion, origin)
+            # Boxes label the points where the pose puts them: deskewed when the scans are.
+            placed = scan.points if deskewed is None else deskewed
             labels, box_points = self.labeller.label(index, placed, scan.labels, scan.time_s)
             scan = dataclasses.replace(scan, labels=labels)
-        gated = gate_scan(scan, self.config.scan_filter, origin, motion)
+        gated = gate_scan(scan, self.config.scan_filter, origin, deskewed=deskewed)
         gated.box_points = box_points
         return gated
 
@@ -487,24 +551,51 @@ def output_calib(source: ScanSource, config: VoxelizeConfig, notes: list[str]) -
     return KittiCalib.from_camera(np.eye(3, 4), np.eye(4))
 
 
+def recorded_trajectory(source: ScanSource, config: VoxelizeConfig) -> Trajectory | None:
+    """The source's recorded trajectory when the poses come from it: ``--poses tf``, or ``auto``
+    without recorded poses on a source whose TF holds one (a bag's ``/tf`` from a fixed frame).
+
+    Raises:
+        InputError: ``tf`` on a source without TF; CalibrationError: no trajectory in its TF,
+            a named frame missing (see :meth:`HasTrajectory.trajectory`).
+    """
+    if config.poses == "tf":
+        if not isinstance(source, HasTrajectory):
+            raise InputError(f"{source.name}: --poses tf needs a bag with /tf (this source has no TF)")
+        return source.trajectory(required=True)
+    if config.poses != "auto" or (isinstance(source, HasPoses) and source.poses() is not None):
+        return None
+    return source.trajectory() if isinstance(source, HasTrajectory) else None
+
+
 def load_or_estimate_poses(
     source: ScanSource,
     config: VoxelizeConfig,
     n_needed: int,
     on_scan: Callable[[int], None] | None = None,
     stamps: list[float | None] | None = None,
-) -> tuple[NDArray[np.float64], str, NDArray[np.float64] | None]:
-    """(N, 4, 4) LiDAR poses (world = scan 0) for the first ``n_needed`` scans, their source
-    (``file``: every scan's recorded pose; ``kiss-icp``) and, when kiss-icp deskewed the scans
-    (``config.odometry.deskew`` and scan 0 has per-point times), the (N, 4, 4) motion it deskewed
-    each scan with (else None): those poses are of each scan's last point. ``stamps``, when given,
+    trajectory: Trajectory | None = None,
+) -> tuple[NDArray[np.float64], str, ScanDeskew | None]:
+    """(N, 4, 4) LiDAR poses (world = scan 0) for the first ``n_needed`` scans, their source and
+    how the scans are deskewed (None: they are not).
+
+    - ``tf``: ``trajectory`` (default: :func:`recorded_trajectory`) at the scan stamps;
+    - ``file``: every scan's recorded pose;
+    - ``kiss-icp``: estimated; when ``config.odometry.deskew`` and scan 0 has per-point times,
+      kiss-icp deskews (:class:`KissIcpDeskew`) and the poses are of each scan's last point.
+
+    Recorded poses (tf, file) of scans with per-point times are deskewed along the recorded
+    trajectory when ``config.odometry.deskew`` (:class:`TrajectoryDeskew`). ``stamps``, when given,
     gets each scan's own ``time_s`` as kiss-icp reads it (recorded poses read no scan)."""
+    trajectory = trajectory or recorded_trajectory(source, config)
+    if trajectory is not None:
+        return _trajectory_poses(source, config, n_needed, trajectory)
     recorded = source.poses() if isinstance(source, HasPoses) and config.poses != "kiss-icp" else None
     if config.poses == "file" and recorded is None:
         where = source.poses_origin() if isinstance(source, HasPoses) else source.name
         raise InputError(f"{where}: missing (--poses file needs it; or use --poses kiss-icp)")
     if recorded is not None:
-        return recorded, "file", None
+        return recorded, "file", _file_deskew(source, config, recorded)
     first = source.scan(0)
     deskewing = config.odometry.deskew and first.point_times is not None
     odometry = LidarOdometry(dataclasses.replace(config.odometry, deskew=deskewing))
@@ -524,7 +615,53 @@ def load_or_estimate_poses(
             stamps.append(scan.time_s)
         if on_scan is not None:
             on_scan(index)
-    return np.stack(poses), "kiss-icp", np.stack(motions) if deskewing else None
+    return np.stack(poses), "kiss-icp", KissIcpDeskew(np.stack(motions)) if deskewing else None
+
+
+def _trajectory_poses(
+    source: ScanSource, config: VoxelizeConfig, n_needed: int, trajectory: Trajectory
+) -> tuple[NDArray[np.float64], str, TrajectoryDeskew | None]:
+    """The poses (world = scan 0) of ``trajectory`` at the scan stamps, deskewed along it."""
+    from occ_ingest.kernel.se3 import interpolate_poses
+
+    if len(trajectory.scan_stamps_ns) < len(source):
+        raise InputError(
+            f"{source.name}: the trajectory has {len(trajectory.scan_stamps_ns)} scan stamps, the source "
+            f"{len(source)} scans"
+        )
+    at_scans = interpolate_poses(trajectory.knots_ns, trajectory.T_fixed_lidar, trajectory.scan_stamps_ns)
+    poses = np.linalg.inv(at_scans[0]) @ at_scans[:n_needed]
+    deskew = None
+    if config.odometry.deskew and source.scan(0).point_times is not None:
+        deskew = TrajectoryDeskew(*trajectory_in_world(trajectory), trajectory.scan_stamps_ns)
+    return poses, "tf", deskew
+
+
+def trajectory_in_world(trajectory: Trajectory) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """(knots (K,), ``T_world_lidar`` (K, 4, 4)) of ``trajectory`` with the run's world: the LiDAR
+    frame of scan 0 (at its stamp)."""
+    from occ_ingest.kernel.se3 import interpolate_poses
+
+    first = interpolate_poses(trajectory.knots_ns, trajectory.T_fixed_lidar, trajectory.scan_stamps_ns[:1])[0]
+    return trajectory.knots_ns, np.linalg.inv(first) @ trajectory.T_fixed_lidar
+
+
+def _file_deskew(
+    source: ScanSource, config: VoxelizeConfig, poses: NDArray[np.float64]
+) -> TrajectoryDeskew | None:
+    """Recorded poses of scans with per-point times: deskewed along the poses (each scan's pose
+    at its ``times.txt`` time or ``time_s``), when ``config.odometry.deskew``."""
+    if not config.odometry.deskew or len(poses) < 2 or source.scan(0).point_times is None:
+        return None
+    times = source.times() if isinstance(source, HasTimes) else None
+    seconds = times[: len(poses)] if times is not None else [source.scan(i).time_s for i in range(len(poses))]
+    stamps = np.round(np.asarray(seconds, np.float64) * 1e9).astype(np.int64)
+    if not bool(np.all(np.diff(stamps) > 0)):
+        raise InputError(
+            f"{source.name}: scan times are not increasing; the recorded poses cannot deskew the scans "
+            "(--no-deskew)"
+        )
+    return TrajectoryDeskew(stamps, np.asarray(poses, np.float64), stamps)
 
 
 def _relative_stamps(stamps: list[float | None], n_poses: int) -> NDArray[np.float64] | None:
@@ -637,7 +774,7 @@ class SequenceRun:
         self.timer = StageTimer()
         self._open_input(source, config)
         jobs = self._plan_frames()
-        motions = self._poses_and_times()
+        deskew = self._poses_and_times()
         anchors = None
         if cameras is not None:
             jobs, anchors = self._pair_cameras(cameras, jobs)
@@ -652,7 +789,7 @@ class SequenceRun:
                 inputs=self.inputs,
                 complete=False,
             )
-        self.worker = FrameWorker(self.source, self.poses, self.config, motions, self.labeller, anchors)
+        self.worker = FrameWorker(self.source, self.poses, self.config, deskew, self.labeller, anchors)
         self.to_compute = [job for job in jobs if not job.kept]
         self.stats: list[FrameStats] = []
         self.skipped_unlabelled: list[int] = []
@@ -674,6 +811,9 @@ class SequenceRun:
             config.boxes.box_set.check_frames(n_scans)  # before the odometry
         self.inputs = source.describe()
         self.manifest_config = {"config": config, "inputs": self.inputs}
+        self.trajectory = recorded_trajectory(source, config)
+        if self.trajectory is not None:  # (only then: other outputs keep their resume digest)
+            self.manifest_config["trajectory"] = self.trajectory.origin
         if self.cameras is not None:
             self.manifest_config["cameras"] = self.cameras.digest_inputs()
         self.resume = (
@@ -689,8 +829,8 @@ class SequenceRun:
         self.n_needed = min(len(self.source), jobs[-1].frame + self.config.future + 1)
         return jobs
 
-    def _poses_and_times(self) -> NDArray[np.float64] | None:
-        """3. Calibration, poses (kiss-icp's motions when deskewing: returned), times, box labeller."""
+    def _poses_and_times(self) -> ScanDeskew | None:
+        """3. Calibration, poses (and how the scans are deskewed: returned), times, box labeller."""
         source, config = self.source, self.config
         if self.unlabelled:
             self.notes.append(
@@ -702,20 +842,36 @@ class SequenceRun:
         self.times = source.times() if isinstance(source, HasTimes) else None
         stamps: list[float | None] = []
         with self.timer("odometry"):
-            self.poses, self.pose_source, motions = load_or_estimate_poses(
+            self.poses, self.pose_source, deskew = load_or_estimate_poses(
                 source,
                 config,
                 self.n_needed,
                 lambda i: self._report("odometry", i + 1, self.n_needed),
                 stamps=stamps,
+                trajectory=self.trajectory,
             )
+        # The instant of each scan's pose, when the poses say it (a trajectory's scan stamps).
+        self.pose_stamps_ns = None
+        if self.trajectory is not None:
+            self.pose_stamps_ns = stamps_ns = self.trajectory.scan_stamps_ns
+            self.notes.append(
+                f"poses: {self.trajectory.origin} (the recording's TF), at each scan's header.stamp"
+            )
+            if self.times is None:
+                self.times = (stamps_ns - stamps_ns[0]) * 1e-9
         if self.times is None:  # Ouster, bags: the scans' own stamps, seconds from the first scan
             self.times = _relative_stamps(stamps, len(self.poses))
-        self.deskewed = motions is not None
-        if self.deskewed:
+        self.deskewed = deskew is not None
+        self.kiss_icp_deskewed = isinstance(deskew, KissIcpDeskew)
+        if self.kiss_icp_deskewed:
             self.notes.append(
                 "deskewed: each kiss-icp pose is the sensor's at its scan's last point, and the scan's "
                 "points were moved to that instant with kiss-icp's motion"
+            )
+        elif self.deskewed:
+            self.notes.append(
+                "deskewed: each point was moved along the recorded poses (SE(3) interpolation at its own "
+                "time) into the LiDAR frame of its scan's pose"
             )
         self.jumps = implausible_steps(
             self.poses,
@@ -727,7 +883,7 @@ class SequenceRun:
             time_origin = float(self.times[0]) if self.times is not None else source.scan(0).time_s
             self.labeller = config.boxes.labeller(len(source), self.poses, time_origin)
         self.images = _FrontImages(source, self.sink, config.camera)
-        return motions
+        return deskew
 
     def _pair_cameras(
         self, cameras: CameraRun, jobs: list[FrameJob]
@@ -739,13 +895,30 @@ class SequenceRun:
                 self.source,
                 self.poses,
                 [job.frame for job in jobs],
-                self.deskewed,
+                self.kiss_icp_deskewed,
                 self.config.stride,
                 lambda done, total: self._report("cameras", done, total),
+                pose_stamps_ns=self.pose_stamps_ns,
+                frame_stamps_ns=self._sweep_middles(jobs),
+                trajectory=None if self.trajectory is None else trajectory_in_world(self.trajectory),
             )
         self.notes += cameras.notes
         anchors = cameras.anchors
         return [job for job in jobs if job.frame in anchors], anchors
+
+    def _sweep_middles(self, jobs: list[FrameJob]) -> dict[int, int] | None:
+        """The middle of each output frame's sweep (ns), the LiDAR instant frames are paired with a
+        camera at when the poses come from a trajectory and the sweeps are deskewed along it (a pose
+        at the sweep's stamp, its start for most drivers, would make a camera frame in the middle
+        of the sweep as near to the next sweep as to its own); None otherwise."""
+        if self.trajectory is None or not self.deskewed:
+            return None
+        middles = {}
+        for job in jobs:
+            scan = self.source.scan(job.frame)
+            span = float(np.max(scan.point_times)) if scan.point_times is not None and len(scan) else 0.0
+            middles[job.frame] = round((scan.time_s + span / 2) * 1e9)
+        return middles
 
     def _report(self, stage: str, done: int, total: int) -> None:
         if self.progress is not None:

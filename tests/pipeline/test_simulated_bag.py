@@ -3,9 +3,9 @@ sync) against the ground truth at the camera instants.
 
 The reference of a frame is what a perfect pipeline makes of the same sweep: every point moved with
 the simulator's true pose at its own firing time into the grid frame at the paired camera's stamp
-(noise-free LiDAR, voxelize's default gates). The pipeline's poses come from kiss-icp, which needs
-about ten scans on the simulated street to pick up the car's speed (it starts from rest), so the
-comparisons use the frames after that warm-up.
+(noise-free LiDAR, voxelize's default gates). The pipeline's poses come from the bag's /tf odometry
+(voxelize's default for a bag with a /tf trajectory of the LiDAR), each sweep deskewed along it.
+Only the last ten sweeps are voxelized (test time).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from occ_ingest.simulation.lidar import LidarConfig
 
 RunCli = Callable[..., tuple[int, str, str]]
 SCANS = 20
-WARM_UP = 10  # kiss-icp's first scans (see the module docstring)
+WARM_UP = 10  # the sweeps before are not voxelized (test time)
 DROPPED = 13
 EXACT = LidarConfig(range_noise=(0.0, 0.0))
 FAST = ("--future", "0", "--stride", "1", "--frames", f"{WARM_UP}:")
@@ -121,10 +121,11 @@ def test_voxels_at_the_camera_instant(runs: dict[str, Path]) -> None:
     zero = _mean_iou(runs["offset0"], "offset0", runs["offset0"])
     offset = _mean_iou(runs["offset50"], "offset50", runs["offset50"])
     scan_time = _mean_iou(runs["scan-time"], "offset50", runs["offset50"])
-    print(f"IoU at the camera instant: offset 0 {zero:.3f}, 50 ms {offset:.3f}, scan time {scan_time:.3f}")
-    assert zero > 0.9 and offset > 0.9
-    assert abs(offset - zero) <= 0.02  # measured 0.012 (0.964 and 0.952; kiss-icp's interpolated poses)
-    assert scan_time < zero - 0.3  # measured 0.37: 0.5 m of motion
+    print(f"IoU at the camera instant: offset 0 {zero:.4f}, 50 ms {offset:.4f}, scan time {scan_time:.4f}")
+    assert zero > 0.99 and offset > 0.99  # measured 1.000 and 1.000 (kiss-icp's poses: 0.964 and 0.952)
+    assert abs(offset - zero) <= 0.01  # issue 22: within 0.01 (measured < 0.0005)
+    assert scan_time < zero - 0.3  # measured 0.38: 0.5 m of motion
+    assert {_manifest(runs[run])["pose_source"] for run in ("offset0", "offset50")} == {"tf"}
 
 
 def test_dropped_camera_frame_is_skipped_and_reported(runs: dict[str, Path]) -> None:
@@ -180,6 +181,6 @@ def test_turned_lidar_with_grid_frame_camera_gives_the_forward_grid(runs: dict[s
     the forward frame: it matches the forward reference as well as the forward-mounted run does."""
     turned = _mean_iou(runs["turned"], "turned", runs["turned"])
     forward = _mean_iou(runs["offset50"], "offset50", runs["offset50"])
-    print(f"IoU: turned LiDAR with --grid-frame camera {turned:.3f}, forward LiDAR {forward:.3f}")
-    assert turned > 0.9 and abs(turned - forward) <= 0.03
+    print(f"IoU: turned LiDAR with --grid-frame camera {turned:.4f}, forward LiDAR {forward:.4f}")
+    assert turned > 0.99 and abs(turned - forward) <= 0.01  # measured 1.000 and 1.000
     assert _manifest(runs["turned"])["cameras"]["grid_frame"] == "camera"

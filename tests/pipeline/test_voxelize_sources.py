@@ -19,7 +19,7 @@ from occ_ingest.formats.scan import read_scan, write_labels
 from occ_ingest.formats.times import read_times
 from occ_ingest.kernel.aggregation import ScanFilter
 from occ_ingest.kernel.odometry import OdometryConfig, deskew
-from occ_ingest.pipeline.voxelize import VoxelizeConfig, gate_scan, load_or_estimate_poses
+from occ_ingest.pipeline.voxelize import KissIcpDeskew, VoxelizeConfig, gate_scan, load_or_estimate_poses
 from occ_ingest.scan_source import Scan, ScanSource
 from tests.pipeline.test_voxelize_cli import contents
 from tests.sources.cloudbags import LAYOUTS, Messages, cloud_records, real_clouds, write_bag
@@ -152,12 +152,12 @@ def test_deskew_follows_scan_0_and_refuses_a_later_scan_without_times() -> None:
     timed = Scan(points, np.zeros(2000, np.float32), None, 0.0, np.linspace(0, 0.1, 2000))
     untimed = Scan(points, np.zeros(2000, np.float32), None, 0.1)
     config = VoxelizeConfig(odometry=OdometryConfig(deskew=True))
-    poses, pose_source, motions = load_or_estimate_poses(_Scans([timed, timed]), config, 2)
+    poses, pose_source, deskewing = load_or_estimate_poses(_Scans([timed, timed]), config, 2)
     assert (
         np.isfinite(poses).all()
         and pose_source == "kiss-icp"
-        and motions is not None
-        and motions.shape == (2, 4, 4)
+        and isinstance(deskewing, KissIcpDeskew)
+        and deskewing.motions.shape == (2, 4, 4)
     )
     assert load_or_estimate_poses(_Scans([untimed, untimed]), config, 2)[2] is None  # nothing to deskew
     no_deskew = VoxelizeConfig(odometry=OdometryConfig(deskew=False))
