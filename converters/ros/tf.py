@@ -137,6 +137,13 @@ class TfBuffer:
         return out
 
 
+def dynamic_edges_on_path(buffer: TfBuffer, target: str, source: str) -> list[tuple[str, str]]:
+    """The ``/tf`` (time-stamped) edges ``(parent, child)`` of the chain from ``source`` to ``target``
+    (empty: the transform is static)."""
+    dynamic = set(buffer.dynamic_edges)
+    return [(p, c) for p, c, _ in buffer.path(target, source) if (p, c) in dynamic]
+
+
 def fixed_frame(
     buffer: TfBuffer, camera_frame: str, wanted: str | None = None, candidates: Sequence[str] = FIXED_FRAMES
 ) -> str | None:
@@ -195,8 +202,7 @@ def lidar_trajectory(
             f"no TF path from {wanted!r} to the LiDAR frame {lidar_frame!r}; TF tree: {tree}"
         )
     stamps = np.asarray(scan_stamps_ns, np.int64)
-    dynamic = set(buffer.dynamic_edges)
-    edges = [buffer.samples(p, c)[0] for p, c, _ in buffer.path(fixed, lidar_frame) if (p, c) in dynamic]
+    edges = [buffer.samples(p, c)[0] for p, c in dynamic_edges_on_path(buffer, fixed, lidar_frame)]
     lo = max([int(stamps.min()) - SWEEP_MARGIN_NS, *(int(e[0]) for e in edges)])
     hi = min([int(stamps.max()) + SWEEP_MARGIN_NS, *(int(e[-1]) for e in edges)])
     samples = np.concatenate(edges)

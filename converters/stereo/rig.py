@@ -316,8 +316,10 @@ def _bag_rig(path: Path, source: ScanSource, config: CameraConfig) -> tuple[Came
         read_tf,
         tf_transform,
     )
+    from occ_ingest.converters.ros.tf import dynamic_edges_on_path
 
     bag = BagSource([path]).__enter__()
+    notes: list[str] = []
     try:
         topics, choice = choose_camera_topics(bag, config.cameras)
         if not topics:
@@ -345,6 +347,13 @@ def _bag_rig(path: Path, source: ScanSource, config: CameraConfig) -> tuple[Came
                 )
             T_cam_lidar = tf_transform(buffer, camera_frame, lidar_frame, stamp, where=bag.label)
             tr_source = f"TF {lidar_frame} -> {camera_frame} at stamp {stamp} ns"
+            moving = dynamic_edges_on_path(buffer, camera_frame, lidar_frame)
+            if moving:  # e.g. a camera on a pan unit: one Tr per sequence is all calib.txt holds
+                edges = ", ".join(f"{p} -> {c}" for p, c in moving)
+                notes.append(
+                    f"Tr: the TF path {lidar_frame} -> {camera_frame} passes /tf edges ({edges}); it is "
+                    "read at the first image's stamp and held for the whole sequence"
+                )
             right_frame = streams[1].frame_id if len(streams) == 2 else None
             if right_frame and right_frame != camera_frame:
                 try:
@@ -361,7 +370,7 @@ def _bag_rig(path: Path, source: ScanSource, config: CameraConfig) -> tuple[Came
     except BaseException:
         bag.__exit__()
         raise
-    return rig, [choice] if choice else []
+    return rig, ([choice] if choice else []) + notes
 
 
 def _folder_rig(source: FolderSource, config: CameraConfig) -> tuple[CameraRig | None, list[str]]:

@@ -158,3 +158,15 @@ def T_cam_lidar(options: RigBag | None = None) -> np.ndarray:
     """The LiDAR -> camera transform the bag's TF holds."""
     options = options or RigBag()
     return np.linalg.inv(T_base_cam()) @ T_base_lidar(options.lidar_yaw_deg)
+
+
+def link_kitti_sequence(target: Path, source: Path) -> Path:
+    """``target`` as a KITTI sequence folder of symbolic links to ``source``'s (mini-kitti-05's)
+    scans, labels, image_2 and calib/poses/times (its official voxels stay out)."""
+    for name in ("velodyne", "labels", "image_2"):
+        (target / name).mkdir(parents=True)
+        for file in (source / name).iterdir():
+            (target / name / file.name).symlink_to(file)
+    for name in ("calib.txt", "poses.txt", "times.txt"):
+        (target / name).symlink_to(source / name)
+    return target

@@ -14,6 +14,7 @@ import pytest
 import occ_ingest as oi
 from occ_ingest.calib.kitti import read_calib
 from tests.conftest import fixture_path
+from tests.pipeline.camerabags import link_kitti_sequence
 from tests.test_api import assert_same_tree
 
 RunCli = Callable[..., tuple[int, str, str]]
@@ -22,15 +23,8 @@ FAST = ("--frames", ":1", "--future", "1", "-j", "1")
 
 def _kitti_dataset(root: Path, names: tuple[str, ...]) -> Path:
     """``root/sequences/<name>`` for each name: mini-kitti-05's scans, labels, image_2 and calib."""
-    source = fixture_path("mini-kitti-05")
     for seq in names:
-        seq_in = root / "sequences" / seq
-        for name in ("velodyne", "labels", "image_2"):
-            (seq_in / name).mkdir(parents=True)
-            for file in (source / name).iterdir():
-                (seq_in / name / file.name).symlink_to(file)
-        for name in ("calib.txt", "poses.txt", "times.txt"):
-            (seq_in / name).symlink_to(source / name)
+        link_kitti_sequence(root / "sequences" / seq, fixture_path("mini-kitti-05"))
     return root
 
 

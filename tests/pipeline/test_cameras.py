@@ -18,7 +18,7 @@ from occ_ingest.calib.kitti import KittiCalib, image_2_camera, read_calib
 from occ_ingest.errors import InputError
 from occ_ingest.pipeline.cameras import grid_rotation, pair_frames, pose_at
 from tests.conftest import FIXTURES, fixture_path
-from tests.pipeline.camerabags import DOTS, PERIOD_NS, RigBag, T_cam_lidar, write_rig_bag
+from tests.pipeline.camerabags import DOTS, PERIOD_NS, RigBag, T_cam_lidar, link_kitti_sequence, write_rig_bag
 
 MS = 1_000_000
 FAST = ("--future", "1", "--stride", "2", "-j", "1")
@@ -314,13 +314,7 @@ def test_grid_frame_camera_turns_a_backward_lidar_forward(tmp_path: Path, run_cl
 
 def test_kitti_folder_keeps_its_images_and_moves_tr_to_image_2(tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
     source = fixture_path("mini-kitti-05")
-    seq_in = tmp_path / "in" / "05"
-    for name in ("velodyne", "labels", "image_2"):
-        (seq_in / name).mkdir(parents=True)
-        for file in (source / name).iterdir():
-            (seq_in / name / file.name).symlink_to(file)
-    for name in ("calib.txt", "poses.txt", "times.txt"):
-        (seq_in / name).symlink_to(source / name)
+    seq_in = link_kitti_sequence(tmp_path / "in" / "05", source)
     code, _, err = run_cli(
         "voxelize", seq_in, "--out", tmp_path / "out", "--frames", ":1", "--future", "1", "-j", "1"
     )

@@ -17,6 +17,7 @@ from occ_ingest.formats.times import read_times
 from occ_ingest.formats.voxels import read_voxel_bits
 from occ_ingest.io.rosbag_writer import CAMERA_INFO, IMAGE, POINTCLOUD2, TF, BagWriter
 from tests.conftest import fixture_path
+from tests.pipeline.camerabags import link_kitti_sequence
 
 RunCli = Callable[..., tuple[int, str, str]]
 MINI_KITTI = "mini-kitti-05"
@@ -66,13 +67,7 @@ def converted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
     kitti = fixture_path(MINI_KITTI)
     root = tmp_path_factory.mktemp("minikitti")
-    folder = root / "in" / "05"
-    for name in ("velodyne", "labels", "image_2"):  # the official voxels stay out of the input
-        (folder / name).mkdir(parents=True)
-        for file in (kitti / name).iterdir():
-            (folder / name / file.name).symlink_to(file)
-    for name in ("calib.txt", "poses.txt", "times.txt"):
-        (folder / name).symlink_to(kitti / name)
+    folder = link_kitti_sequence(root / "in" / "05", kitti)  # the official voxels stay out of the input
     bag = write_kitti_bag(root / "kitti05.mcap", kitti)
     labels = ("--labels", str(kitti / "labels"))
     assert main(["voxelize", str(bag), "--out", str(root / "bag"), *CURRENT_SCAN, *labels]) == 0

@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from occ_ingest.converters.ros.tf import TfBuffer, lidar_trajectory
+from occ_ingest.converters.ros.tf import TfBuffer, dynamic_edges_on_path, lidar_trajectory
 from occ_ingest.errors import CalibrationError, InputError
 from occ_ingest.kernel.odometry import OdometryConfig
 from occ_ingest.kernel.se3 import deskew_along, poses_along
 from occ_ingest.pipeline.voxelize import TrajectoryDeskew, VoxelizeConfig, load_or_estimate_poses
 from occ_ingest.scan_source import Scan
+from tests.pipeline.test_voxelize_sources import _Scans
 
 RunCli = Callable[..., tuple[int, str, str]]
 MS = 1_000_000
@@ -53,21 +54,12 @@ def test_deskew_along_golden_values() -> None:
     np.testing.assert_allclose(at_100, [[9.969173 + 0.493844, 0.784591 - 0.078217, 0.0]], atol=1e-5)
 
 
-class _PosedScans:
-    """Two scans with per-point times, recorded poses and times (as a folder with poses.txt)."""
+class _PosedScans(_Scans):
+    """Scans with per-point times, recorded poses and times (as a folder with poses.txt)."""
 
     def __init__(self, scans: list[Scan], poses: np.ndarray, times: np.ndarray) -> None:
-        self._scans, self._poses, self._times = scans, poses, times
-        self.name = "memory"
-
-    def __len__(self) -> int:
-        return len(self._scans)
-
-    def scan(self, index: int) -> Scan:
-        return self._scans[index]
-
-    def describe(self) -> dict[str, object]:
-        return {}
+        super().__init__(scans)
+        self._poses, self._times = poses, times
 
     def poses(self) -> np.ndarray:
         return self._poses
@@ -141,6 +133,12 @@ def _small_config():  # type: ignore[no-untyped-def]
 
     lidar = LidarConfig(columns=128, range_noise=(0.0, 0.0))
     return BagSimulationConfig(scans=4, speed=(10.0, 10.0), image_scale=0.05, lidar=lidar)
+
+
+def test_dynamic_edges_on_path_tell_a_moving_transform() -> None:
+    buffer = _buffer()
+    assert dynamic_edges_on_path(buffer, "camera", "lidar") == []  # static: Tr holds for the drive
+    assert dynamic_edges_on_path(buffer, "odom", "lidar") == [("odom", "base_link")]
 
 
 @pytest.fixture(scope="module")
