@@ -295,10 +295,6 @@ class GridFrameSource:
 
     def trajectory(self, *, required: bool = False) -> Trajectory | None:
         if not isinstance(self.inner, HasTrajectory):
-            if required:
-                raise InputError(
-                    f"{self.inner.name}: --poses tf needs a bag with /tf (this source has no TF)"
-                )
             return None
         recorded = self.inner.trajectory(required=required)
         if recorded is None:

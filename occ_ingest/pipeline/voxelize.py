@@ -560,9 +560,13 @@ def recorded_trajectory(source: ScanSource, config: VoxelizeConfig) -> Trajector
             a named frame missing (see :meth:`HasTrajectory.trajectory`).
     """
     if config.poses == "tf":
-        if not isinstance(source, HasTrajectory):
-            raise InputError(f"{source.name}: --poses tf needs a bag with /tf (this source has no TF)")
-        return source.trajectory(required=True)
+        found = source.trajectory(required=True) if isinstance(source, HasTrajectory) else None
+        if found is None:
+            raise InputError(
+                f"{source.name}: --poses tf reads the /tf of a PointCloud2 bag, this source has none "
+                "(--poses kiss-icp estimates the poses)"
+            )
+        return found
     if config.poses != "auto" or (isinstance(source, HasPoses) and source.poses() is not None):
         return None
     return source.trajectory() if isinstance(source, HasTrajectory) else None

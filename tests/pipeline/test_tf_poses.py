@@ -91,7 +91,9 @@ def test_recorded_poses_deskew_scans_with_point_times() -> None:
     )
     no_deskew = VoxelizeConfig(odometry=OdometryConfig(deskew=False))
     assert load_or_estimate_poses(source, no_deskew, 2)[2] is None
-    with pytest.raises(InputError, match=r"^memory: --poses tf needs a bag with /tf"):
+    with pytest.raises(
+        InputError, match=r"^memory: --poses tf reads the /tf of a PointCloud2 bag, this source has none"
+    ):
         load_or_estimate_poses(source, VoxelizeConfig(poses="tf"), 2)
 
 
