@@ -128,7 +128,7 @@ class TfBuffer:
                 if len(stamps) > 1 and (early or query.max() > stamps[-1] + COVER_TOLERANCE_NS):
                     raise CalibrationError(
                         f"TF {parent} -> {child} covers {(stamps[-1] - stamps[0]) / 1e9:.2f} s from stamp "
-                        f"{stamps[0]} ns, not the image stamps {query.min()}..{query.max()} ns"
+                        f"{stamps[0]} ns, not the stamps {query.min()}..{query.max()} ns"
                     )
                 T = interpolate_poses(stamps, poses, query)
             else:
@@ -205,12 +205,12 @@ def lidar_trajectory(
     edges = [buffer.samples(p, c)[0] for p, c in dynamic_edges_on_path(buffer, fixed, lidar_frame)]
     lo = max([int(stamps.min()) - SWEEP_MARGIN_NS, *(int(e[0]) for e in edges)])
     hi = min([int(stamps.max()) + SWEEP_MARGIN_NS, *(int(e[-1]) for e in edges)])
-    samples = np.concatenate(edges)
+    samples = np.concatenate(edges) if edges else stamps  # (a static chain: the LiDAR stands still)
     knots = np.unique(np.concatenate([samples[(samples >= lo) & (samples <= hi)], stamps]))
     try:
         T = buffer.chain_at(fixed, lidar_frame, knots.tolist())
     except CalibrationError as err:
-        raise CalibrationError(f"{err} (the scans' stamps; --poses kiss-icp does without TF)") from err
+        raise CalibrationError(f"{err} of the scans (--poses kiss-icp does without TF)") from err
     return Trajectory(
         knots_ns=knots, T_fixed_lidar=T, scan_stamps_ns=stamps, origin=f"TF {fixed} -> {lidar_frame}"
     )

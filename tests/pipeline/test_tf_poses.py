@@ -125,7 +125,12 @@ def test_lidar_trajectory_from_tf() -> None:
         lidar_trajectory(buffer, "lidar", [0], "map", tree="T")
     with pytest.raises(CalibrationError, match=r"frame 'velodyne' is not .*--tf-lidar-frame\); TF tree"):
         lidar_trajectory(buffer, "velodyne", [0], lidar_named=True)
-    with pytest.raises(CalibrationError, match=r"covers 0.30 s .*--poses kiss-icp does without TF"):
+    standing = lidar_trajectory(buffer, "lidar", [0, 10 * MS], "base_link")  # named, static: no motion
+    assert standing is not None
+    np.testing.assert_allclose(standing.T_fixed_lidar, [_pose(180.0, 1.0)] * 2, atol=1e-12)
+    with pytest.raises(
+        CalibrationError, match=r"covers 0.30 s .* of the scans \(--poses kiss-icp does without TF\)"
+    ):
         lidar_trajectory(buffer, "lidar", [0, 900 * MS])
 
 
