@@ -170,7 +170,7 @@ def test_unknown_label_map(run_cli: RunCli, root: Path) -> None:
         (["--ego-box", "1,2"], "--ego-box must be X_MIN,X_MAX,Y_ABS or none, got '1,2'"),
         (["--ego-box", "a,b,c"], "--ego-box must be X_MIN,X_MAX,Y_ABS or none, got 'a,b,c'"),
         (["--ego-box", "3,-2,2"], "ego box must be (x_min < x_max, |y| > 0), got (3.0, -2.0, 2.0)"),
-        (["--poses", "gps"], "--poses must be kiss-icp or file, got 'gps'"),
+        (["--poses", "gps"], "--poses must be kiss-icp, file or tf, got 'gps'"),
         (["--visibility", "fast"], "--visibility must be one of reference, exact"),
         (["--bin-occupancy", "some"], "--bin-occupancy must be label or any, got 'some'"),
         (["--stride", "0"], "--stride must be >= 1, got 0"),
