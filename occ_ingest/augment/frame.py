@@ -285,8 +285,11 @@ def _lifting_record(placed: Any) -> dict[str, Any]:
     if placed.surface is None or placed.anchor is None or placed.local is None:
         return record
     surface, anchor = placed.surface, placed.anchor
+    edge = placed.edge
     record["surface_model"] = {
         "model": "local planes of the interior pixels",
+        "edge_px": None if edge is None else edge.px,
+        "edge_profiles": 0 if edge is None else edge.profiles,
         "erode_px": surface.erode_px,
         "interior_px": surface.interior_px,
         "replaced_px": surface.outliers_px,

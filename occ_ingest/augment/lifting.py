@@ -11,18 +11,28 @@ by one they give the object a tail metres long. Here no border pixel places a vo
    ``LOCAL_MARGIN_PX``) pixels from it, in the original image) is fitted as a plane of
    log(ratio) over (u, v) by Tukey IRLS (outliers: parallax, object edges) and multiplies the
    mask pixels' aligned distances (by at most 20 %).
-1. Surface model. The mask is eroded by :data:`ERODE_PX` pixels (fewer when the object is too
-   small to keep :data:`MIN_INTERIOR_PX` pixels). Every mask pixel gets a local plane of the
+1. Edge width and surface model. How many of the mask's border pixels are mixed with the
+   background is measured on the edited pseudo-depth (:func:`edge_width`): along the outward
+   normal of every border pixel (the four image axes) the profile of the pseudo inverse depth
+   from :data:`EDGE_PROBE_PX` pixels inside to as many outside is normalised to the fraction f of
+   the jump between its two ends (0 deep inside, 1 outside; profiles whose ends differ by less
+   than :data:`EDGE_JUMP` carry no edge: the object's foot on the road); the edge width is the
+   number of consecutive border pixels, from the mask's edge inwards, whose median fraction over
+   all profiles exceeds :data:`MIXED_FRACTION`. A sharp edge (rendered or LiDAR-completed depth)
+   measures 0, a network that blurs over a (2k + 1) px window k. The mask is eroded by that width
+   (:data:`ERODE_PX` when fewer than :data:`MIN_EDGE_PROFILES` profiles cross an edge; fewer steps
+   when the object is too small to keep :data:`MIN_INTERIOR_PX` pixels), so on sharp depth no
+   pixel loses its own distance (a box's top seen at a grazing angle, a few pixels high, stays).
+   Every mask pixel gets a local plane of the
    aligned distance d over the image coordinates, d = a + b u + c v, fitted by least squares to
    the interior pixels within :data:`WINDOW_PX` pixels of it (box-filtered moments, so the whole
    mask costs a few image filters): the interior pixels' own distances, never the border's
    (flying pixels), so a local plane follows a box's faces and a sphere's curvature where one
-   global plane or quadric does not. Every pixel, border or interior, keeps its own distance
-   unless it is more than max(:data:`OWN_SIGMAS` robust sigmas (1.4826 MAD of the interior
-   residuals), :data:`MIN_JUMP_M`) off its plane; then it takes the plane's. A flying pixel,
-   mixed with a background metres behind, is far off; a pixel mixed with the road just below
-   the object, or on a thin face the erosion removed, is not (measured: docs, "Augmentation under
-   monocular depth").
+   global plane or quadric does not. Interior pixels keep their own distance; a border pixel
+   keeps its own unless it is more than max(:data:`OWN_SIGMAS` robust sigmas (1.4826 MAD of the
+   interior residuals), :data:`MIN_JUMP_M`) off its plane; then it takes the plane's. A flying
+   pixel, mixed with a background metres behind, is far off; a pixel mixed with the road just
+   below the object is not (measured: docs, "Augmentation under monocular depth").
 2. Ground anchoring. The road around the object is fitted from the frame's LiDAR points: points
    within :data:`GROUND_RADIUS_M` (horizontally) of the mask's bottom edge lifted with the model
    and lower than :data:`GROUND_BAND_M` above it, a quadratic surface z = f(x, y) by RANSAC
@@ -60,7 +70,15 @@ F64 = NDArray[np.float64]
 Lifting = Literal["robust", "per-pixel"]
 LIFTINGS = ("robust", "per-pixel")
 ERODE_PX = 4
-"""Interior erosion: more than the 1-3 px monocular networks smear across object edges."""
+"""Interior erosion when the edge width cannot be measured: more than the 1-3 px monocular
+networks smear across object edges."""
+EDGE_PROBE_PX = 6
+"""Edge profiles reach this many pixels inside and outside the mask (edge widths up to 4 px)."""
+EDGE_JUMP = 0.05
+"""A profile crosses a depth edge when its ends differ by more than 5 % in pseudo inverse depth."""
+MIXED_FRACTION = 0.1
+"""A border pixel whose median profile carries more than 10 % of the edge's jump is mixed."""
+MIN_EDGE_PROFILES = 10
 MIN_INTERIOR_PX = 30
 MIN_LOCAL_POINTS = 30
 TUKEY_C = 4.685
@@ -118,6 +136,55 @@ def unit_rays(pixels: NDArray[Any], K: NDArray[np.floating]) -> F64:
     pix = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     rays = np.c_[pix, np.ones(len(pix))] @ np.linalg.inv(np.asarray(K, dtype=np.float64)).T
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class EdgeWidth:
+    """How far the depth edge around a mask is smeared into it: ``px`` mixed border pixels (None:
+    unmeasured, fewer than :data:`MIN_EDGE_PROFILES` profiles cross an edge), ``profiles`` the
+    profiles that do, ``fraction`` the median fraction of the jump at the border pixels 0, 1, ...
+    (0: the mask's outermost pixel) up to :data:`EDGE_PROBE_PX` inside."""
+
+    px: int | None
+    profiles: int
+    fraction: tuple[float, ...]
+
+
+def edge_width(
+    mask: NDArray[np.bool_], pseudo_inverse: NDArray[np.floating], *, probe_px: int = EDGE_PROBE_PX
+) -> EdgeWidth:
+    """Step 1 of the module docs: the edge width of ``mask`` (H, W) in the pseudo inverse depth
+    (H, W) (any affine function of 1 / distance, NaN allowed) of the image the mask is drawn on."""
+    mask = np.asarray(mask, dtype=bool)
+    values = np.asarray(pseudo_inverse, dtype=np.float64)
+    h, w = mask.shape
+    offsets = np.arange(-probe_px, probe_px + 1)
+    profiles = []
+    rows, cols = np.nonzero(mask)
+    for du, dv in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        u = cols[:, None] + offsets[None, :] * du
+        v = rows[:, None] + offsets[None, :] * dv
+        inside = np.all((u >= 0) & (u < w) & (v >= 0) & (v < h), axis=1)
+        u, v = u[inside], v[inside]
+        # A border pixel (its neighbour outward is outside) with probe_px mask pixels behind it.
+        border = ~mask[v[:, probe_px + 1], u[:, probe_px + 1]] & np.all(
+            mask[v[:, : probe_px + 1], u[:, : probe_px + 1]], axis=1
+        )
+        profiles.append(values[v[border], u[border]])
+    profile = np.concatenate(profiles)
+    deep = np.median(profile[:, :2], axis=1)
+    jump = np.median(profile[:, -2:], axis=1) - deep
+    edge = (
+        np.isfinite(jump) & np.all(np.isfinite(profile), axis=1) & (np.abs(jump) > EDGE_JUMP * np.abs(deep))
+    )
+    if edge.sum() < MIN_EDGE_PROFILES:
+        return EdgeWidth(None, int(edge.sum()), ())
+    fraction = (profile[edge] - deep[edge, None]) / jump[edge, None]
+    median = np.median(fraction[:, : probe_px + 1], axis=0)[::-1]  # border pixel 0 (outermost), 1, ...
+    mixed = 0
+    while mixed < probe_px - 1 and median[mixed] > MIXED_FRACTION:
+        mixed += 1
+    return EdgeWidth(mixed, int(edge.sum()), tuple(round(float(f), 3) for f in median))
 
 
 def interior(mask: NDArray[np.bool_], erode_px: int = ERODE_PX) -> tuple[NDArray[np.bool_], int]:
@@ -250,7 +317,7 @@ def fit_surface(
         plane[empty] = plane[known[nearest]]
     residual = d[use] - plane[use]
     sigma = float(1.4826 * np.median(np.abs(residual))) if len(residual) else 0.0
-    own = np.isfinite(d) & (np.abs(d - plane) <= max(OWN_SIGMAS * sigma, min_jump_m))
+    own = np.isfinite(d) & ((np.abs(d - plane) <= max(OWN_SIGMAS * sigma, min_jump_m)) | use)
     out = plane.copy()
     out[own] = d[own]
     return SurfaceFit(out, int(use.sum()), steps, int(len(d) - own.sum()), sigma)

@@ -29,11 +29,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest.augment.lifting import (
+    ERODE_PX,
     LIFTINGS,
     Anchor,
+    EdgeWidth,
     Lifting,
     LocalCorrection,
     SurfaceFit,
+    edge_width,
     fit_surface,
     ground_anchor,
     local_correction,
@@ -299,7 +302,8 @@ class Alignment:
     ``distance`` (N,) metres, the ``fit``, how many LiDAR points project into the image
     (``projected``) and into the mask (``in_mask``), and the fit's residual around the object:
     ``lidar_pixels`` (M, 2) of the projected points near the mask and ``lidar_ratio`` (M,) their
-    LiDAR distance over the fitted one (the robust lifting's local correction)."""
+    LiDAR distance over the fitted one (the robust lifting's local correction), and the ``edge``
+    width of the mask in the edited pseudo-depth (the robust lifting's erosion)."""
 
     pixels: NDArray[np.int64]
     distance: F64
@@ -308,6 +312,7 @@ class Alignment:
     in_mask: int
     lidar_pixels: NDArray[np.int64] | None = None
     lidar_ratio: F64 | None = None
+    edge: EdgeWidth | None = None
 
 
 @dataclass(frozen=True)
@@ -318,7 +323,8 @@ class Placement:
     their final ``distance`` (N,) metres and LiDAR-frame surface ``points`` (N, 3), the ``fit``,
     how many LiDAR points project into the image (``projected``) and into the mask (``in_mask``),
     the ``lifting`` used and, for ``robust`` lifting, the ``surface`` model, the ``anchor``, the
-    visible ``width_m`` that set the thickness and the ``local`` correction of the depth fit."""
+    visible ``width_m`` that set the thickness, the ``local`` correction of the depth fit and the
+    measured ``edge`` width that set the erosion."""
 
     voxels: NDArray[np.int64]
     surface_voxels: NDArray[np.int64]
@@ -333,6 +339,7 @@ class Placement:
     anchor: Anchor | None = None
     width_m: float | None = None
     local: LocalCorrection | None = None
+    edge: EdgeWidth | None = None
 
 
 def align_object(
@@ -390,7 +397,8 @@ def align_object(
     )
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = dist[near] / fit.distance(pseudo[near])
-    return Alignment(np.c_[cols, rows][good], aligned[good], fit, len(uv), in_mask, uv[near], ratio)
+        edge = edge_width(mask, as_inverse(np.asarray(depth_edited), kind))
+    return Alignment(np.c_[cols, rows][good], aligned[good], fit, len(uv), in_mask, uv[near], ratio, edge)
 
 
 def lift_object(
@@ -411,11 +419,13 @@ def lift_object(
     Raises InputError (naming ``name``) for an object outside the grid.
     """
     pixels, distance = alignment.pixels, alignment.distance
-    surface = anchor = width = local = None
+    surface = anchor = width = local = edge = None
     if lifting == "robust":
         local = local_correction(pixels, alignment.lidar_pixels, alignment.lidar_ratio)
         distance = distance * local.factor
-        surface = fit_surface(mask, pixels, distance)
+        edge = alignment.edge
+        erode = ERODE_PX if edge is None or edge.px is None else edge.px
+        surface = fit_surface(mask, pixels, distance, erode_px=erode)
         anchor = ground_anchor(scan, mask, pixels, surface.distance, distance, K, T_cam_lidar)
         distance = surface.distance * anchor.scale
         keep = distance > 0
@@ -445,6 +455,7 @@ def lift_object(
         anchor,
         width,
         local,
+        edge,
     )
 
 

@@ -102,6 +102,8 @@ def test_output_has_the_objects_and_passes_check(edited_case: EditedCase, augmen
         assert record["depth_fit"]["points_used"] == 2000 and record["depth_fit"]["abs_rel"] < 0.05
         lifting = record["lifting"]
         assert lifting["method"] == "robust" and lifting["placement"]["path"] == "ground"
+        # Rendered depth has sharp edges: nothing eroded.
+        assert lifting["surface_model"]["edge_px"] == 0 and lifting["surface_model"]["erode_px"] == 0
         assert 0.9 < lifting["placement"]["scale"] < 1.1 and lifting["surface_voxels"] < record["voxels"]
     # The edited image replaced the original; other files are hard links to the input's.
     image = augmented / "1" / "image" / "port_a_cam_0" / "000000.png"

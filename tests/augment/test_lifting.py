@@ -1,6 +1,7 @@
 """Edge-robust, ground-anchored lifting (issue 27) on the simulator's edited frames, under a
-degraded pseudo-depth (edges smeared over 2 px, 2 % low-frequency error, 0.3 % noise); the
-fallback paths; the thickness fill; zero-valued batch rows."""
+degraded pseudo-depth (edges smeared over 2 px, 2 % low-frequency error, 0.3 % noise) and an ideal
+one (0.3 % noise only); the measured edge width; the fallback paths; the thickness fill;
+zero-valued batch rows."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from occ_ingest.augment import lifting
 from occ_ingest.augment import placement as aug
 from occ_ingest.augment.config import read_rows
 from occ_ingest.calib.kitti import read_calib
@@ -58,10 +60,17 @@ class Degraded:
         )
 
 
-@pytest.fixture(scope="module")
-def degraded(edited_case: EditedCase) -> dict[int, Degraded]:
-    """Per edited frame: the SVR alignment of a pseudo-depth with 2 px edge smearing and a 2 %
-    low-frequency error (affine in inverse depth, 0.3 % noise), and what lifting needs."""
+def _pseudo_depth(
+    folder: Path, name: str, frame: int, rng: np.random.Generator, bias: float, smear: int
+) -> np.ndarray:
+    """The tests' network: affine in inverse depth, 0.3 % noise, ``bias`` low-frequency error and
+    edges smeared over ``smear`` px."""
+    truth = np.load(folder / name)
+    pseudo = pseudo_inverse_depth(truth, rng, gamma=1.0, bias=bias, noise=0.003, field_seed=frame)
+    return smear_edges(pseudo, truth, smear)
+
+
+def _aligned(edited_case: EditedCase, bias: float, smear: int) -> dict[int, Degraded]:
     calib = read_calib(edited_case.vaa / "1" / "calib.txt")
     K, T_cam_lidar = aug.camera_of_projection(calib.P0, calib.T_cam_lidar)
     out = {}
@@ -70,20 +79,26 @@ def degraded(edited_case: EditedCase) -> dict[int, Degraded]:
         mask = np.asarray(cv2.imread(str(folder / "mask.png"), cv2.IMREAD_GRAYSCALE)) > 0
         rng = np.random.default_rng(frame)
         maps = [
-            smear_edges(
-                pseudo_inverse_depth(
-                    np.load(folder / name), rng, gamma=1.0, bias=0.02, noise=0.003, field_seed=frame
-                ),
-                np.load(folder / name),
-                2,
-            )
-            for name in ("depth.npy", "depth_edited.npy")
+            _pseudo_depth(folder, name, frame, rng, bias, smear) for name in ("depth.npy", "depth_edited.npy")
         ]
         scan = read_scan(edited_case.sim / "1" / "velodyne" / f"{frame:06d}.bin")
         visible, solid = read_object_voxels(folder)
         alignment = aug.align_object(scan, K, T_cam_lidar, mask, maps[0], maps[1])
         out[frame] = Degraded(alignment, mask, scan, K, T_cam_lidar, visible, solid)
     return out
+
+
+@pytest.fixture(scope="module")
+def degraded(edited_case: EditedCase) -> dict[int, Degraded]:
+    """Per edited frame: the SVR alignment of a pseudo-depth with 2 px edge smearing and a 2 %
+    low-frequency error (affine in inverse depth, 0.3 % noise), and what lifting needs."""
+    return _aligned(edited_case, 0.02, 2)
+
+
+@pytest.fixture(scope="module")
+def ideal(edited_case: EditedCase) -> dict[int, Degraded]:
+    """The same with an ideal network: affine in inverse depth, 0.3 % noise, sharp edges."""
+    return _aligned(edited_case, 0.0, 0)
 
 
 @pytest.mark.parametrize("frame", EDITED_FRAMES)
@@ -96,12 +111,52 @@ def test_ground_anchored_robust_lifting_survives_smeared_depth(
     placed = case.lift("robust")
     assert placed.anchor is not None and placed.anchor.path == "ground" and placed.anchor.reason is None
     assert placed.anchor.contact_px >= 3 and placed.anchor.ground_inliers >= 30
+    # The 2 px smearing is measured (a sphere's curved rim may read one pixel more) and eroded.
+    assert placed.edge is not None and placed.surface is not None
+    assert placed.edge.px in (2, 3) and placed.surface.erode_px == placed.edge.px
     assert centroid_error(placed.surface_voxels, case.visible) <= 0.3
     iou = voxel_iou(placed.surface_voxels, case.visible)
-    assert iou > 1.5 * voxel_iou(per_pixel.voxels, case.visible)
-    # Frame 5's box (0.49 m high, 15.6 m ahead) shows its top face only in the 4 px border band the
-    # erosion removes, and loses part of its depth: IoU 0.43 (docs: Limits). Frame 0's sphere: 0.5+.
-    assert iou >= (0.5 if frame == 0 else 0.4)
+    assert iou >= 0.5 and iou > 1.5 * voxel_iou(per_pixel.voxels, case.visible)
+
+
+@pytest.mark.parametrize("frame", EDITED_FRAMES)
+def test_robust_lifting_is_no_worse_than_per_pixel_on_ideal_depth(
+    ideal: dict[int, Degraded], frame: int
+) -> None:
+    """Sharp edges measure an edge width of 0: nothing is eroded, every pixel keeps its own
+    distance (frame 5's box top, a few pixels high at a grazing angle, included); the ground
+    anchor and the local correction move it by well under 1 %."""
+    case = ideal[frame]
+    per_pixel, placed = case.lift("per-pixel"), case.lift("robust")
+    assert placed.edge is not None and placed.edge.px == 0 and placed.surface is not None
+    assert placed.surface.erode_px == 0 and placed.surface.outliers_px == 0
+    assert (
+        placed.anchor is not None and placed.anchor.path == "ground" and abs(placed.anchor.scale - 1) < 0.01
+    )
+    # Within one voxel of ~35 visible ones (0.03 IoU): the anchor's and the fit's 0.1-0.2 % differ.
+    assert voxel_iou(placed.surface_voxels, case.visible) >= voxel_iou(per_pixel.voxels, case.visible) - 0.03
+    assert centroid_error(placed.surface_voxels, case.visible) <= 0.15
+
+
+def test_edge_width_measures_the_smearing(edited_case: EditedCase) -> None:
+    """Frame 5's box: straight edges, the box blur of k px mixes exactly k border pixels."""
+    frame = EDITED_FRAMES[1]
+    folder = edited_case.truth[frame]
+    mask = np.asarray(cv2.imread(str(folder / "mask.png"), cv2.IMREAD_GRAYSCALE)) > 0
+    for smear in (0, 1, 2, 3):
+        pseudo = _pseudo_depth(folder, "depth_edited.npy", frame, np.random.default_rng(0), 0.0, smear)
+        edge = lifting.edge_width(mask, pseudo)
+        assert edge.px == smear and edge.profiles > 100, (smear, edge)
+    flat = lifting.edge_width(mask, np.ones(mask.shape))  # no depth edge around the mask: unmeasured
+    assert flat.px is None and flat.profiles == 0
+
+
+def test_unmeasured_edge_width_erodes_the_default_band(degraded: dict[int, Degraded]) -> None:
+    case = degraded[EDITED_FRAMES[1]]
+    placed = aug.lift_object(
+        dataclasses.replace(case.alignment, edge=None), case.scan, case.K, case.T_cam_lidar, case.mask, GRID
+    )
+    assert placed.surface is not None and placed.surface.erode_px == lifting.ERODE_PX
 
 
 def test_flying_object_falls_back_to_the_depth_fit(degraded: dict[int, Degraded]) -> None:
