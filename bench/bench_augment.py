@@ -2,7 +2,9 @@
 
 Simulates a sequence (``--scans``, ``--seed``) and writes edited-frame ground truth
 (``occ_ingest.simulation.edited``: one extra object on the road per frame, 10-25 m ahead) for
-``--objects`` frames spread over three distance buckets. Each object gets the pseudo-depth of a
+``--objects`` frames spread over three distance buckets, plus the tests' two objects (8 scans,
+seed 3, frames 0 and 5: a 1.0 m sphere at 20 m and a 0.49 m high box at 15 m; ``--no-test-objects``
+leaves them out). Each object gets the pseudo-depth of a
 network that is affine in inverse depth (``pseudo_inverse_depth`` with gamma 1, 0.3 % pixel noise)
 plus one degradation at a time: a low-frequency error (its smooth field, ``bias``), edges smeared
 over k pixels (``smear_edges``), or both. Phase 2 (the SVR depth fit, ``align_object``) runs once
@@ -11,13 +13,20 @@ per object and condition; both liftings (``lift_object``: ``per-pixel``, the pap
 
 Figures per object: IoU of the inserted surface voxels (robust: the visible surface, without the
 thickness fill) against the object's visible ground-truth voxels and their centroid error (m);
-IoU of all inserted voxels against the whole solid object (``all``); the depth-scale path.
-Per condition: the range over objects and the worst centroid error.
+IoU of all inserted voxels against the whole solid object (``all``); the depth-scale path; the
+measured edge width (px). Per condition: the range over objects, the worst per-object IoU
+difference robust - per-pixel, the objects at IoU >= 0.5 and centroid <= 0.3 m.
+
+What the IoU can reach: the object's true distances lifted exactly give IoU 1 (the ground truth
+is made that way); the script also prints, per object, the IoU of the true surface lifted with a
+uniform range error of 0.5 % and 1 % and with 0.3 % pixel noise: how far a small object's IoU
+falls for errors below one voxel (the voxel quantisation, not the lifting).
 
 ``--methods`` instead compares the two depth fits (``svr``, ``scale-shift``) with per-pixel lifting
 on three pseudo-depth models (bench/README.md, Augment, "Depth fits").
 
     PYTHONPATH=$PWD python bench/bench_augment.py [--scans 40] [--seed 5] [--objects 9] [--methods]
+                                                  [--no-test-objects]
 """
 
 from __future__ import annotations
@@ -57,6 +66,8 @@ CONDITIONS = {  # name: (low-frequency error, edge smearing in pixels)
     "3 % low-freq. + 3 px": (0.03, 3),
 }
 MODELS = {"gamma": {}, "affine": {"gamma": 1.0}, "noisy": {"bias": 0.01, "noise": 0.003}}
+TEST_CONFIG, TEST_FRAMES = SimulationConfig(scans=8, seed=3), (0, 5)
+"""tests/augment/conftest.py's simulation and edited frames."""
 
 
 def _objects(args: argparse.Namespace, tmp: Path) -> tuple[Path, list[int]]:
@@ -69,6 +80,31 @@ def _objects(args: argparse.Namespace, tmp: Path) -> tuple[Path, list[int]]:
         if chosen:
             write_edited_frames(seq, chosen, config, distance=bucket, seed=args.seed)
     return seq, frames
+
+
+def _cases(args: argparse.Namespace, tmp: Path) -> list[tuple[str, Path, int]]:
+    """(name, sequence folder, frame) of every object: the bench's, then the tests' two."""
+    seq, frames = _objects(args, tmp / "bench")
+    cases = [(f"b{frame}", seq, frame) for frame in frames]
+    if args.test_objects:
+        test_seq = simulate_sequence(tmp / "tests", "1", config=TEST_CONFIG)
+        write_edited_frames(test_seq, TEST_FRAMES, TEST_CONFIG)
+        cases += [(f"t{frame}", test_seq, frame) for frame in TEST_FRAMES]
+    return cases
+
+
+def _quantisation(case: dict[str, Any], K: np.ndarray, T_cam_lidar: np.ndarray) -> str:
+    """IoU of the object's true surface lifted with a 0.5 % and 1 % range error, 0.3 % noise."""
+    v, u = np.nonzero(case["mask"])
+    pixels, truth = np.c_[u, v], case["edited"][v, u].astype(np.float64)
+    noise = 1 + 0.003 * np.random.default_rng(0).standard_normal(len(truth))
+    ious = [
+        voxel_iou(
+            aug.voxelize(aug.lift_pixels(pixels, truth * factor, K, T_cam_lidar), GRID), case["visible"]
+        )
+        for factor in (1.0, 1.005, 1.01, noise)
+    ]
+    return " ".join(f"{iou:4.2f}" for iou in ious)
 
 
 def _load(seq: Path, frame: int) -> dict[str, Any]:
@@ -91,12 +127,13 @@ def _load(seq: Path, frame: int) -> dict[str, Any]:
 
 def lifting_table(args: argparse.Namespace) -> None:
     rows = []
+    bounds = {}
     with tempfile.TemporaryDirectory(prefix="bench-augment-") as tmp:
-        seq, frames = _objects(args, Path(tmp))
-        calib = read_calib(seq / "calib.txt")
-        K, T_cam_lidar = aug.camera_of_projection(calib.P0, calib.T_cam_lidar)
-        for frame in frames:
+        for name, seq, frame in _cases(args, Path(tmp)):
+            calib = read_calib(seq / "calib.txt")
+            K, T_cam_lidar = aug.camera_of_projection(calib.P0, calib.T_cam_lidar)
             case = _load(seq, frame)
+            bounds[name] = (case["distance"], len(case["visible"]), _quantisation(case, K, T_cam_lidar))
             for condition, (low, smear) in CONDITIONS.items():
                 rng = np.random.default_rng(frame)
                 maps = [
@@ -117,7 +154,7 @@ def lifting_table(args: argparse.Namespace) -> None:
                     )
                     rows.append(
                         {
-                            "frame": frame,
+                            "object": name,
                             "distance": case["distance"],
                             "condition": condition,
                             "lifting": lifting,
@@ -126,31 +163,53 @@ def lifting_table(args: argparse.Namespace) -> None:
                             "iou_all": voxel_iou(placed.voxels, case["all"]),
                             "voxels": len(placed.voxels) / len(case["visible"]),
                             "path": "-" if placed.anchor is None else placed.anchor.path,
+                            "edge": "-" if placed.edge is None else str(placed.edge.px),
                             "cpu": fit_s + time.process_time() - start,
                         }
                     )
-    print(f"{'frame':>5} {'dist':>5} {'condition':<22} {'lifting':<9} IoU  cen m IoU-all vox/gt path  cpu s")
+    print(
+        "what the IoU can reach: the true surface lifted exactly, with a 0.5 % / 1 % range error, 0.3 % noise"
+    )
+    print(f"{'object':>6} {'dist':>5} {'gt vox':>6} exact 0.5%  1%   noise")
+    for name, (distance, voxels, ious) in bounds.items():
+        print(f"{name:>6} {distance:5.1f} {voxels:6d} {ious}")
+    print(
+        f"\n{'object':>6} {'dist':>5} {'condition':<22} {'lifting':<9} IoU  cen m IoU-all vox/gt "
+        "path      edge cpu s"
+    )
     for r in rows:
         print(
-            f"{r['frame']:>5} {r['distance']:5.1f} {r['condition']:<22} {r['lifting']:<9} {r['iou']:4.2f} "
-            f"{r['centroid']:5.2f} {r['iou_all']:7.2f} {r['voxels']:7.2f} {r['path']:<9} {r['cpu']:4.1f}"
+            f"{r['object']:>6} {r['distance']:5.1f} {r['condition']:<22} {r['lifting']:<9} {r['iou']:4.2f} "
+            f"{r['centroid']:5.2f} {r['iou_all']:7.2f} {r['voxels']:7.2f} {r['path']:<9} {r['edge']:>4} "
+            f"{r['cpu']:4.1f}"
         )
     print(
-        f"\nper condition, over the {len(frames)} objects (IoU and centroid: surface vs visible ground truth)"
+        f"\nper condition, over the {len(bounds)} objects (IoU and centroid: surface vs visible ground truth)"
     )
-    print("| pseudo-depth | lifting | IoU | centroid error | IoU solid vs all | ground-anchored |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print(
+        "| pseudo-depth | lifting | IoU | centroid error | IoU solid vs all | ground-anchored | edge px "
+        "| worst IoU - per-pixel | IoU >= 0.5 and <= 0.3 m |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for condition in CONDITIONS:
+        base = {
+            r["object"]: r["iou"] for r in rows if r["condition"] == condition and r["lifting"] == "per-pixel"
+        }
         for lifting in ("per-pixel", "robust"):
             sel = [r for r in rows if r["condition"] == condition and r["lifting"] == lifting]
             iou = [r["iou"] for r in sel]
             cen = [r["centroid"] for r in sel]
             alls = [r["iou_all"] for r in sel]
             ground = sum(r["path"] == "ground" for r in sel)
+            edges = sorted({r["edge"] for r in sel})
+            good = sum(r["iou"] >= 0.5 and r["centroid"] <= 0.3 for r in sel)
+            robust = lifting == "robust"
+            worst = min(r["iou"] - base[r["object"]] for r in sel)
             print(
                 f"| {condition} | {lifting} | {min(iou):.2f}-{max(iou):.2f} | "
                 f"{min(cen):.2f}-{max(cen):.2f} m | {min(alls):.2f}-{max(alls):.2f} | "
-                f"{f'{ground}/{len(sel)}' if lifting == 'robust' else '-'} |"
+                f"{f'{ground}/{len(sel)}' if robust else '-'} | {'/'.join(edges) if robust else '-'} | "
+                f"{f'{worst:+.2f}' if robust else '-'} | {good}/{len(sel)} |"
             )
 
 
@@ -214,6 +273,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=5)
     parser.add_argument("--objects", type=int, default=9)
     parser.add_argument("--methods", action="store_true", help="compare svr and scale-shift instead")
+    parser.add_argument(
+        "--no-test-objects",
+        dest="test_objects",
+        action="store_false",
+        help="leave out the tests' two objects",
+    )
     args = parser.parse_args()
     (methods_table if args.methods else lifting_table)(args)
 
