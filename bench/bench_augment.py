@@ -3,7 +3,7 @@
 Simulates a sequence (``--scans``, ``--seed``) and writes edited-frame ground truth
 (``occ_ingest.simulation.edited``: one extra object on the road per frame, 10-25 m ahead) for
 ``--objects`` frames spread over three distance buckets, plus the tests' two objects (8 scans,
-seed 3, frames 0 and 5: a 1.0 m sphere at 20 m and a 0.49 m high box at 15 m; ``--no-test-objects``
+seed 3, frames 0 and 5: a 0.8 m sphere at 20 m and a 0.49 m high box at 15 m; ``--no-test-objects``
 leaves them out). Each object gets the pseudo-depth of a
 network that is affine in inverse depth (``pseudo_inverse_depth`` with gamma 1, 0.3 % pixel noise)
 plus one degradation at a time: a low-frequency error (its smooth field, ``bias``), edges smeared
