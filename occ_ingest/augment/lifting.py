@@ -41,9 +41,13 @@ by one they give the object a tail metres long. Here no border pixel places a vo
    surface. The contact pixels are those whose contact scale, (distance to the road) / (model
    distance), is within :data:`CONTACT_MARGIN` of its 5th percentile (for a box the whole bottom
    edge, for a sphere the pixels around its lowest point). The object's scale is the median over
-   the contact pixels of (distance to the road) / (the pixel's own aligned distance): where an
-   object stands on the road, depth is continuous across its bottom edge, so even smeared pixels
-   are right there, and the ratio removes the depth fit's low-frequency error at the object.
+   the contact pixels of (distance to the road) / (the pixel's own aligned distance, extrapolated
+   half a row down to the lower pixel edge with the object's median relative slope between the
+   contact row and the row above, at most :data:`MAX_CONTACT_SLOPE`: a sphere's underside leans
+   towards the camera, so its pixel centres are nearer than the contact by 0.2-0.4 %; a vertical
+   face has no slope): where an object stands on the road, depth is continuous across its bottom
+   edge, so even smeared pixels are right there, and the ratio removes the depth fit's
+   low-frequency error at the object.
    All model distances are multiplied by it. An object whose scale is off by more than
    :data:`ANCHOR_TOLERANCE` (flying, or its contact hidden), or without enough ground points or
    bottom pixels, keeps the depth fit's scale ("depth-fit" path, with the reason).
@@ -98,6 +102,7 @@ MIN_CONTACT_PX = 3
 CONTACT_MARGIN = 0.01
 ANCHOR_TOLERANCE = 0.10
 THICKNESS_CAP_M = 2.0
+MAX_CONTACT_SLOPE = 0.02
 
 
 @dataclass(frozen=True)
@@ -398,7 +403,16 @@ def ground_anchor(
     ratio = factors[first[hit]]
     contact = ratio <= np.quantile(ratio, 0.05) + CONTACT_MARGIN
     road_distance = ratio[contact] * model_d[bottom][hit][contact]
-    scale = float(np.median(road_distance / measured[bottom][hit][contact]))
+    own = measured[bottom][hit][contact]
+    # The road is met at the pixel's lower edge (v + 1/2), the object's distance is its centre's:
+    # the object's surface is extrapolated half a row down with its median slope over the row above.
+    image = np.full(mask.shape, np.nan)
+    image[pix[:, 1], pix[:, 0]] = measured
+    at = pix[bottom][hit][contact]
+    above = image[np.maximum(at[:, 1] - 1, 0), at[:, 0]]
+    slope = float(np.nanmedian((own - above) / own)) if np.isfinite(above).any() else 0.0
+    own = own * (1 + 0.5 * float(np.clip(slope, -MAX_CONTACT_SLOPE, MAX_CONTACT_SLOPE)))
+    scale = float(np.median(road_distance / own))
     if not abs(np.log(scale)) <= np.log1p(ANCHOR_TOLERANCE):
         return fallback(
             f"the road contact would move the object by a factor {scale:.3f} "
