@@ -125,14 +125,14 @@ def test_robust_lifting_is_no_worse_than_per_pixel_on_ideal_depth(
 ) -> None:
     """Sharp edges measure an edge width of 0: nothing is eroded, every pixel keeps its own
     distance (frame 5's box top, a few pixels high at a grazing angle, included); the ground
-    anchor and the local correction move it by well under 1 %."""
+    anchor and the local correction move it by well under 0.5 %."""
     case = ideal[frame]
     per_pixel, placed = case.lift("per-pixel"), case.lift("robust")
     assert placed.edge is not None and placed.edge.px == 0 and placed.surface is not None
     assert placed.surface.erode_px == 0 and placed.surface.outliers_px == 0
-    assert (
-        placed.anchor is not None and placed.anchor.path == "ground" and abs(placed.anchor.scale - 1) < 0.01
-    )
+    # The fit is right to 0.3 % here; the contact agrees within half an image row (0.3-0.4 %).
+    assert placed.anchor is not None and placed.anchor.path == "ground"
+    assert abs(placed.anchor.scale - 1) < 0.005
     # Within one voxel of ~35 visible ones (0.03 IoU): the anchor's and the fit's 0.1-0.2 % differ.
     assert voxel_iou(placed.surface_voxels, case.visible) >= voxel_iou(per_pixel.voxels, case.visible) - 0.03
     assert centroid_error(placed.surface_voxels, case.visible) <= 0.15
