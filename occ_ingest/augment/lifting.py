@@ -186,8 +186,8 @@ def edge_width(
         return EdgeWidth(None, int(edge.sum()), ())
     fraction = (profile[edge] - deep[edge, None]) / jump[edge, None]
     median = np.median(fraction[:, : probe_px + 1], axis=0)[::-1]  # border pixel 0 (outermost), 1, ...
-    mixed = 0
-    while mixed < probe_px - 1 and median[mixed] > MIXED_FRACTION:
+    mixed = 0  # the two deepest pixels are the reference: at most probe_px - 2 can be mixed
+    while mixed < probe_px - 2 and median[mixed] > MIXED_FRACTION:
         mixed += 1
     return EdgeWidth(mixed, int(edge.sum()), tuple(round(float(f), 3) for f in median))
 
