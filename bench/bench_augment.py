@@ -13,8 +13,9 @@ per object and condition; both liftings (``lift_object``: ``per-pixel``, the pap
 
 Figures per object: IoU of the inserted surface voxels (robust: the visible surface, without the
 thickness fill) against the object's visible ground-truth voxels and their centroid error (m);
-IoU of all inserted voxels against the whole solid object (``all``); the depth-scale path; the
-measured edge width (px). Per condition: the range over objects, the worst per-object IoU
+IoU of all inserted voxels against the whole solid object (``all``); the depth-scale path
+(``ground``, ``fit-kept``: the road contact agrees with the depth fit, ``fallback``); the measured
+edge width (px). Per condition: the range over objects, the worst per-object IoU
 difference robust - per-pixel, the objects at IoU >= 0.5 and centroid <= 0.3 m.
 
 What the IoU can reach: the object's true distances lifted exactly give IoU 1 (the ground truth
@@ -125,6 +126,16 @@ def _load(seq: Path, frame: int) -> dict[str, Any]:
     }
 
 
+def _path(anchor: Any) -> str:
+    """``ground`` (the contact's scale), ``fit-kept`` (the contact agrees with the depth fit, kept
+    as it is), ``fallback`` (no usable contact), ``-`` (per-pixel lifting)."""
+    if anchor is None:
+        return "-"
+    if anchor.path == "ground":
+        return "ground"
+    return "fit-kept" if "agrees" in str(anchor.reason) else "fallback"
+
+
 def lifting_table(args: argparse.Namespace) -> None:
     rows = []
     bounds = {}
@@ -162,7 +173,7 @@ def lifting_table(args: argparse.Namespace) -> None:
                             "centroid": centroid_error(placed.surface_voxels, case["visible"]),
                             "iou_all": voxel_iou(placed.voxels, case["all"]),
                             "voxels": len(placed.voxels) / len(case["visible"]),
-                            "path": "-" if placed.anchor is None else placed.anchor.path,
+                            "path": _path(placed.anchor),
                             "edge": "-" if placed.edge is None else str(placed.edge.px),
                             "cpu": fit_s + time.process_time() - start,
                         }
@@ -187,8 +198,8 @@ def lifting_table(args: argparse.Namespace) -> None:
         f"\nper condition, over the {len(bounds)} objects (IoU and centroid: surface vs visible ground truth)"
     )
     print(
-        "| pseudo-depth | lifting | IoU | centroid error | IoU solid vs all | ground-anchored | edge px "
-        "| worst IoU - per-pixel | IoU >= 0.5 and <= 0.3 m |"
+        "| pseudo-depth | lifting | IoU | centroid error | IoU solid vs all | ground / fit kept / fallback "
+        "| edge px | worst IoU - per-pixel | IoU >= 0.5 and <= 0.3 m |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for condition in CONDITIONS:
@@ -200,7 +211,9 @@ def lifting_table(args: argparse.Namespace) -> None:
             iou = [r["iou"] for r in sel]
             cen = [r["centroid"] for r in sel]
             alls = [r["iou_all"] for r in sel]
-            ground = sum(r["path"] == "ground" for r in sel)
+            paths = "/".join(
+                str(sum(r["path"] == p for r in sel)) for p in ("ground", "fit-kept", "fallback")
+            )
             edges = sorted({r["edge"] for r in sel})
             good = sum(r["iou"] >= 0.5 and r["centroid"] <= 0.3 for r in sel)
             robust = lifting == "robust"
@@ -208,8 +221,8 @@ def lifting_table(args: argparse.Namespace) -> None:
             print(
                 f"| {condition} | {lifting} | {min(iou):.2f}-{max(iou):.2f} | "
                 f"{min(cen):.2f}-{max(cen):.2f} m | {min(alls):.2f}-{max(alls):.2f} | "
-                f"{f'{ground}/{len(sel)}' if robust else '-'} | {'/'.join(edges) if robust else '-'} | "
-                f"{f'{worst:+.2f}' if robust else '-'} | {good}/{len(sel)} |"
+                f"{paths if robust else '-'} | {'/'.join(edges) if robust else '-'} | "
+                f"{f'{worst:+.3f}' if robust else '-'} | {good}/{len(sel)} |"
             )
 
 

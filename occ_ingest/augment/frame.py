@@ -299,6 +299,8 @@ def _lifting_record(placed: Any) -> dict[str, Any]:
         "path": anchor.path,
         "scale": round(anchor.scale, 5),
         "measured_scale": None if anchor.measured_scale is None else round(anchor.measured_scale, 5),
+        "measured_scale_sigma": None if anchor.scale_sigma is None else round(anchor.scale_sigma, 5),
+        "fit_sigma": None if anchor.fit_sigma is None else round(anchor.fit_sigma, 5),
         "reason": anchor.reason,
         "contact_px": anchor.contact_px,
         "ground_points": anchor.ground_points,
@@ -306,6 +308,7 @@ def _lifting_record(placed: Any) -> dict[str, Any]:
     }
     local = placed.local
     record["local_correction"] = {
+        "applied": local.applied,
         "lidar_points": local.points,
         "factor_at_centre": round(local.centre, 5),
         "log_gradient_per_100px": [round(v, 5) for v in local.gradient],

@@ -51,6 +51,14 @@ by one they give the object a tail metres long. Here no border pixel places a vo
    All model distances are multiplied by it. An object whose scale is off by more than
    :data:`ANCHOR_TOLERANCE` (flying, or its contact hidden), or without enough ground points or
    bottom pixels, keeps the depth fit's scale ("depth-fit" path, with the reason).
+   The contact's scale has its own uncertainty (:func:`_contact_sigma`: the contact row's
+   quantisation, the object ending anywhere between two pixel centres, 0.1-0.2 % at 10-20 m; the
+   road fit's prediction error; the contact pixels' spread). :func:`anchored_surface` measures it
+   first against the depth fit as it is: where the two agree within :data:`AGREE_SIGMAS` of
+   that uncertainty, the fit is the more precise and is kept untouched (steps 0 and 2 not
+   applied; on sharp depth the surface is then the per-pixel lifting's, voxel for voxel); where
+   they disagree the fit is wrong at the object and steps 0 and 2 fix it. The depth fit's own
+   uncertainty at the object (:attr:`LocalCorrection.sigma`) is recorded beside it.
 3. Thickness. The visible surface is one side of a solid: each pixel's ray is filled from its
    distance d to the mirror image of the surface about the plane at d_near + w / 2, i.e. to
    2 (d_near + w / 2) - d (never beyond :data:`THICKNESS_CAP_M`), where d_near is the 2nd
@@ -64,7 +72,7 @@ camera optical frame, metres; pixels (u, v) with (0, 0) the centre of the top-le
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -103,6 +111,8 @@ CONTACT_MARGIN = 0.01
 ANCHOR_TOLERANCE = 0.10
 THICKNESS_CAP_M = 2.0
 MAX_CONTACT_SLOPE = 0.02
+AGREE_SIGMAS = 2.0
+"""The depth fit is kept when the road contact's scale is within this many combined sigmas of it."""
 
 
 @dataclass(frozen=True)
@@ -125,7 +135,9 @@ class Anchor:
     factor applied to the model distances (1 on the fallback); ``reason`` why the fallback was
     taken (None on the ground path); ``contact_px`` contact pixels, ``ground_points`` LiDAR points
     of the local road fit and ``ground_inliers`` its RANSAC inliers; ``measured_scale`` the contact
-    scale found even when it was refused (None if none was measured)."""
+    scale found even when it was refused (None if none was measured); ``scale_sigma`` its relative
+    uncertainty (contact row quantisation, road fit, contact pixels' spread) and ``fit_sigma`` the
+    depth fit's at the object (:class:`LocalCorrection`), None where not measured."""
 
     path: Literal["ground", "depth-fit"]
     scale: float
@@ -134,6 +146,8 @@ class Anchor:
     ground_points: int
     ground_inliers: int
     measured_scale: float | None
+    scale_sigma: float | None = None
+    fit_sigma: float | None = None
 
 
 def unit_rays(pixels: NDArray[Any], K: NDArray[np.floating]) -> F64:
@@ -210,12 +224,18 @@ def interior(mask: NDArray[np.bool_], erode_px: int = ERODE_PX) -> tuple[NDArray
 class LocalCorrection:
     """The depth fit's low-frequency error around the object, from the LiDAR points near it:
     ``factor`` (N,) multiplying the mask pixels' aligned distances, ``points`` used (0: none, the
-    factor is 1), ``gradient`` (per 100 px in u and v) and ``centre`` factor at the mask's centre."""
+    factor is 1), ``gradient`` (per 100 px in u and v) and ``centre`` factor at the mask's centre;
+    ``sigma`` the relative uncertainty of the corrected fit at the object: the part of the residual
+    spread that is smooth over the image (total minus the pixel-to-pixel part, from nearest-neighbour
+    differences) plus the centre's standard error (None without points); ``applied`` False where
+    the depth fit was kept as it is (:func:`anchored_surface`)."""
 
     factor: F64
     points: int
     centre: float
     gradient: tuple[float, float]
+    sigma: float | None = None
+    applied: bool = True
 
 
 def local_correction(
@@ -251,8 +271,28 @@ def local_correction(
     coef[0] = np.clip(coef[0], -MAX_LOCAL_LOG, MAX_LOCAL_LOG)
     log_factor = np.clip(np.c_[ones, (pix - centre) / 100.0] @ coef, -MAX_LOCAL_LOG, MAX_LOCAL_LOG)
     return LocalCorrection(
-        np.exp(log_factor), int(ok.sum()), float(np.exp(coef[0])), (float(coef[1]), float(coef[2]))
+        np.exp(log_factor),
+        int(ok.sum()),
+        float(np.exp(coef[0])),
+        (float(coef[1]), float(coef[2])),
+        _fit_sigma(uv[weight > 0], residual[weight > 0]),
     )
+
+
+def _fit_sigma(uv: F64, residual: F64) -> float | None:
+    """Relative uncertainty of the locally corrected depth fit at the object from its log
+    residuals (K,) at the inlier LiDAR points ``uv`` (K, 2): sqrt(smooth^2 + total^2 / K), the
+    smooth part being what of the total (1.4826 MAD) variance the nearest-neighbour differences
+    (the pixel-to-pixel noise, twice its variance) do not explain."""
+    from scipy.spatial import cKDTree
+
+    if len(residual) < MIN_LOCAL_POINTS:
+        return None
+    total = (1.4826 * float(np.median(np.abs(residual - np.median(residual))))) ** 2
+    _, nearest = cKDTree(uv).query(uv, k=2)
+    diff = residual - residual[nearest[:, 1]]
+    noise = (1.4826 * float(np.median(np.abs(diff)))) ** 2 / 2
+    return float(np.sqrt(max(total - noise, 0.0) + total / len(residual)))
 
 
 def _box_sums(values: F64, radius: int) -> F64:
@@ -354,7 +394,8 @@ def ground_anchor(
     T_cam_lidar: NDArray[np.floating],
 ) -> Anchor:
     """Step 2 of the module docs for the mask pixels (N, 2) with their model and aligned per-pixel
-    distances (N,) metres, against the frame's LiDAR points ``scan`` (M, >=3)."""
+    distances (N,) metres, against the frame's LiDAR points ``scan`` (M, >=3): the contact's
+    scale and its uncertainty (path ``ground``), or the fallback (``depth-fit``)."""
     pix = np.asarray(pixels, dtype=np.int64).reshape(-1, 2)
     model_d = np.asarray(model_distance, dtype=np.float64)
     measured = np.asarray(measured_distance, dtype=np.float64)
@@ -363,8 +404,10 @@ def ground_anchor(
     edge[:-1] = mask[:-1] & ~mask[1:]
     bottom = edge[pix[:, 1], pix[:, 0]] & np.isfinite(model_d) & np.isfinite(measured)
 
-    def fallback(reason: str, points: int = 0, inliers: int = 0, scale: float | None = None) -> Anchor:
-        return Anchor("depth-fit", 1.0, reason, 0, points, inliers, scale)
+    def fallback(
+        reason: str, points: int = 0, inliers: int = 0, scale: float | None = None, sigma: float | None = None
+    ) -> Anchor:
+        return Anchor("depth-fit", 1.0, reason, 0, points, inliers, scale, sigma)
 
     if bottom.sum() < MIN_CONTACT_PX:
         return fallback("no bottom edge in the image (the mask touches the image's lower border)")
@@ -412,7 +455,9 @@ def ground_anchor(
     above = image[np.maximum(at[:, 1] - 1, 0), at[:, 0]]
     slope = float(np.nanmedian((own - above) / own)) if np.isfinite(above).any() else 0.0
     own = own * (1 + 0.5 * float(np.clip(slope, -MAX_CONTACT_SLOPE, MAX_CONTACT_SLOPE)))
-    scale = float(np.median(road_distance / own))
+    per_pixel = road_distance / own
+    scale = float(np.median(per_pixel))
+    sigma = _contact_sigma(at, road_distance, per_pixel, road, points[near], origin[:2], K, T_lidar_cam)
     if not abs(np.log(scale)) <= np.log1p(ANCHOR_TOLERANCE):
         return fallback(
             f"the road contact would move the object by a factor {scale:.3f} "
@@ -420,8 +465,78 @@ def ground_anchor(
             n_near,
             inliers,
             scale,
+            sigma,
         )
-    return Anchor("ground", scale, None, int(contact.sum()), n_near, inliers, scale)
+    return Anchor("ground", scale, None, int(contact.sum()), n_near, inliers, scale, sigma)
+
+
+def _contact_sigma(
+    contact: NDArray[np.int64],
+    road_distance: F64,
+    per_pixel: F64,
+    road: Any,
+    ground: F64,
+    origin: F64,
+    K: NDArray[np.floating],
+    T_lidar_cam: F64,
+) -> float:
+    """Relative uncertainty of the contact scale from the contact pixels (C, 2), their road
+    distances (C,) metres and contact scales (C,), the road model and its LiDAR points (G, 3):
+    the contact row's quantisation (the object ends somewhere between the pixel centres v and
+    v + 1: uniform over half the relative change of a flat road's distance between those rows,
+    over sqrt(distinct contact rows)), the road fit's prediction error (its inliers' robust sigma
+    times sqrt(6 / inliers), over the camera's height above the road along the ray) and the
+    contact pixels' spread (1.4826 MAD / sqrt(C)), added in quadrature."""
+    fall = [-(unit_rays(contact + np.array([0.0, dv]), K) @ T_lidar_cam[:3, :3].T)[:, 2] for dv in (0.0, 1.0)]
+    step = float(np.median(np.abs(np.log(fall[1] / fall[0]))))  # a flat road's distance is h / fall
+    quantisation = step / 2 / np.sqrt(3) / np.sqrt(len(np.unique(contact[:, 1])))
+    inlier = np.asarray(road.inlier_mask_, dtype=bool)
+    residual = ground[inlier, 2] - road.predict(ground[inlier, :2] - origin)
+    prediction = 1.4826 * float(np.median(np.abs(residual))) * np.sqrt(6 / max(int(inlier.sum()), 1))
+    height = float(np.median(road_distance * 0.5 * (fall[0] + fall[1])))
+    spread = 1.4826 * float(np.median(np.abs(per_pixel - np.median(per_pixel)))) / np.sqrt(len(per_pixel))
+    return float(np.sqrt(quantisation**2 + (prediction / height) ** 2 + spread**2))
+
+
+def anchored_surface(
+    scan: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+    pixels: NDArray[np.integer],
+    aligned: NDArray[np.floating],
+    lidar_pixels: NDArray[np.integer] | None,
+    lidar_ratio: NDArray[np.floating] | None,
+    K: NDArray[np.floating],
+    T_cam_lidar: NDArray[np.floating],
+    *,
+    erode_px: int = ERODE_PX,
+) -> tuple[SurfaceFit, Anchor, LocalCorrection]:
+    """Steps 0-2 of the module docs and the choice between the depth fit and the road contact, for
+    the mask pixels (N, 2) with their aligned distances (N,) metres; returns the surface (its
+    distances at the chosen scale), the anchor and the local correction.
+
+    The contact's scale is first measured against the depth fit as it is. Where they agree within
+    :data:`AGREE_SIGMAS` of the contact's own uncertainty (:attr:`Anchor.scale_sigma`), the fit is
+    the more precise of the two and is kept untouched (path ``depth-fit``, neither the local
+    correction nor the contact applied; keeping it costs at most that many sigmas of scale). Where
+    they disagree, the fit is wrong at the object: the local correction is applied and the contact
+    fixes the scale (path ``ground``), unless the contact is refused (fallback ``depth-fit``)."""
+    local = local_correction(pixels, lidar_pixels, lidar_ratio)
+    surface = fit_surface(mask, pixels, aligned, erode_px=erode_px)
+    check = ground_anchor(scan, mask, pixels, surface.distance, aligned, K, T_cam_lidar)
+    sigma = check.scale_sigma
+    if check.path == "ground" and sigma is not None and abs(np.log(check.scale)) <= AGREE_SIGMAS * sigma:
+        reason = (
+            f"the depth fit agrees with the road contact (scale {check.scale:.4f} +- {sigma:.4f}, "
+            f"within {AGREE_SIGMAS:g} sigma): the fit is kept"
+        )
+        kept = replace(check, path="depth-fit", scale=1.0, reason=reason, fit_sigma=local.sigma)
+        return surface, kept, replace(local, factor=np.ones(len(surface.distance)), applied=False)
+    corrected = np.asarray(aligned, dtype=np.float64) * local.factor
+    surface = fit_surface(mask, pixels, corrected, erode_px=erode_px)
+    anchor = replace(
+        ground_anchor(scan, mask, pixels, surface.distance, corrected, K, T_cam_lidar), fit_sigma=local.sigma
+    )
+    return replace(surface, distance=surface.distance * anchor.scale), anchor, local
 
 
 def solid_distances(

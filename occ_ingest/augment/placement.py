@@ -36,10 +36,8 @@ from occ_ingest.augment.lifting import (
     Lifting,
     LocalCorrection,
     SurfaceFit,
+    anchored_surface,
     edge_width,
-    fit_surface,
-    ground_anchor,
-    local_correction,
     solid_distances,
 )
 from occ_ingest.errors import CalibrationError, InputError
@@ -421,13 +419,13 @@ def lift_object(
     pixels, distance = alignment.pixels, alignment.distance
     surface = anchor = width = local = edge = None
     if lifting == "robust":
-        local = local_correction(pixels, alignment.lidar_pixels, alignment.lidar_ratio)
-        distance = distance * local.factor
         edge = alignment.edge
         erode = ERODE_PX if edge is None or edge.px is None else edge.px
-        surface = fit_surface(mask, pixels, distance, erode_px=erode)
-        anchor = ground_anchor(scan, mask, pixels, surface.distance, distance, K, T_cam_lidar)
-        distance = surface.distance * anchor.scale
+        surface, anchor, local = anchored_surface(
+            scan, mask, pixels, distance, alignment.lidar_pixels, alignment.lidar_ratio, K, T_cam_lidar,
+            erode_px=erode,
+        )  # fmt: skip
+        distance = surface.distance
         keep = distance > 0
         pixels, distance = pixels[keep], distance[keep]
     elif lifting != "per-pixel":

@@ -54,7 +54,10 @@ def test_svr_places_the_object_where_the_truth_is(edited_case: EditedCase, frame
     assert voxel_iou(placed.surface_voxels, visible) >= 0.5
     assert centroid_error(placed.surface_voxels, visible) <= 0.3
     assert voxel_iou(placed.voxels, solid) >= 0.5  # the thickness fill: the solid object
-    assert placed.anchor is not None and placed.anchor.path == "ground"
+    # The road contact is measured; on this accurate fit it agrees (the fit kept) or fixes the scale.
+    anchor = placed.anchor
+    assert anchor is not None and anchor.measured_scale is not None and anchor.scale_sigma is not None
+    assert anchor.path == "ground" or "agrees with the road contact" in str(anchor.reason)
     assert placed.fit.points_used == 2000 and placed.in_mask > 0
 
 
@@ -101,7 +104,12 @@ def test_output_has_the_objects_and_passes_check(edited_case: EditedCase, augmen
         assert record["voxels"] > 0 and record["mask_area_px"] > 0
         assert record["depth_fit"]["points_used"] == 2000 and record["depth_fit"]["abs_rel"] < 0.05
         lifting = record["lifting"]
-        assert lifting["method"] == "robust" and lifting["placement"]["path"] == "ground"
+        placement = lifting["placement"]
+        assert lifting["method"] == "robust" and placement["path"] in ("ground", "depth-fit")
+        # The contact and both uncertainties are recorded whichever scale was taken.
+        assert 0.9 < placement["measured_scale"] < 1.1 and 0 < placement["measured_scale_sigma"] < 0.01
+        assert 0 < placement["fit_sigma"] < 0.05
+        assert (placement["path"] == "ground") == lifting["local_correction"]["applied"]
         # Rendered depth has sharp edges: nothing eroded.
         assert lifting["surface_model"]["edge_px"] == 0 and lifting["surface_model"]["erode_px"] == 0
         assert 0.9 < lifting["placement"]["scale"] < 1.1 and lifting["surface_voxels"] < record["voxels"]

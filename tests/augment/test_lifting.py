@@ -109,8 +109,10 @@ def test_ground_anchored_robust_lifting_survives_smeared_depth(
     per_pixel = case.lift("per-pixel")
     assert centroid_error(per_pixel.voxels, case.visible) > 0.5  # the tail of flying pixels
     placed = case.lift("robust")
-    assert placed.anchor is not None and placed.anchor.path == "ground" and placed.anchor.reason is None
-    assert placed.anchor.contact_px >= 3 and placed.anchor.ground_inliers >= 30
+    # The road contact is measured; the depth fit is kept only where it agrees with it.
+    anchor = placed.anchor
+    assert anchor is not None and anchor.contact_px >= 3 and anchor.ground_inliers >= 30
+    assert anchor.path == "ground" or "agrees with the road contact" in str(anchor.reason)
     # The 2 px smearing is measured (a sphere's curved rim may read one pixel more) and eroded.
     assert placed.edge is not None and placed.surface is not None
     assert placed.edge.px in (2, 3) and placed.surface.erode_px == placed.edge.px
@@ -125,17 +127,47 @@ def test_robust_lifting_is_no_worse_than_per_pixel_on_ideal_depth(
 ) -> None:
     """Sharp edges measure an edge width of 0: nothing is eroded, every pixel keeps its own
     distance (frame 5's box top, a few pixels high at a grazing angle, included); the ground
-    anchor and the local correction move it by well under 0.5 %."""
+    road contact agrees with the depth fit, which is kept as it is: the visible surface is the
+    per-pixel lifting's, voxel for voxel."""
     case = ideal[frame]
     per_pixel, placed = case.lift("per-pixel"), case.lift("robust")
     assert placed.edge is not None and placed.edge.px == 0 and placed.surface is not None
     assert placed.surface.erode_px == 0 and placed.surface.outliers_px == 0
-    # The fit is right to 0.3 % here; the contact agrees within half an image row (0.3-0.4 %).
-    assert placed.anchor is not None and placed.anchor.path == "ground"
-    assert abs(placed.anchor.scale - 1) < 0.005
-    # Within one voxel of ~35 visible ones (0.03 IoU): the anchor's and the fit's 0.1-0.2 % differ.
-    assert voxel_iou(placed.surface_voxels, case.visible) >= voxel_iou(per_pixel.voxels, case.visible) - 0.03
+    assert placed.anchor is not None and placed.anchor.path == "depth-fit" and placed.anchor.scale == 1.0
+    assert placed.local is not None and not placed.local.applied
+    assert np.array_equal(placed.surface_voxels, per_pixel.voxels)
+    assert voxel_iou(placed.surface_voxels, case.visible) >= 0.5
     assert centroid_error(placed.surface_voxels, case.visible) <= 0.15
+
+
+@pytest.mark.parametrize("frame", EDITED_FRAMES)
+def test_the_depth_fit_is_kept_only_where_the_road_contact_agrees(
+    ideal: dict[int, Degraded], frame: int
+) -> None:
+    """On ideal depth the contact's scale is within 2 of its own sigmas (the contact row's
+    quantisation, the road fit, the contact pixels' spread: 0.1-0.3 %) of the fit: the fit is kept.
+    The same fit 2 % too far (a scale error of the depth network) disagrees by ~10 sigma: the
+    contact's scale is taken and undoes it."""
+    case = ideal[frame]
+    kept = case.lift("robust").anchor
+    assert kept is not None and kept.path == "depth-fit" and kept.measured_scale is not None
+    assert kept.scale_sigma is not None and 0.0005 < kept.scale_sigma < 0.004
+    assert abs(np.log(kept.measured_scale)) <= lifting.AGREE_SIGMAS * kept.scale_sigma
+    assert kept.fit_sigma is not None and 0 < kept.fit_sigma < 0.01
+    assert "agrees with the road contact" in str(kept.reason)
+    off = dataclasses.replace(case.alignment, distance=case.alignment.distance * 1.02)
+    placed = aug.lift_object(off, case.scan, case.K, case.T_cam_lidar, case.mask, GRID)
+    anchor = placed.anchor
+    assert anchor is not None and anchor.path == "ground" and anchor.reason is None
+    assert placed.local is not None and placed.local.applied
+    assert (
+        anchor.scale_sigma is not None
+        and abs(np.log(anchor.scale)) > lifting.AGREE_SIGMAS * anchor.scale_sigma
+    )
+    # The local correction does not see the 2 % (the LiDAR ratio is of the unscaled fit): the
+    # contact alone takes the object back to within half a percent of where the fit had it.
+    assert abs(anchor.scale * 1.02 / kept.measured_scale - 1) < 0.005
+    assert centroid_error(placed.surface_voxels, case.visible) <= 0.3
 
 
 def test_edge_width_measures_the_smearing(edited_case: EditedCase) -> None:
