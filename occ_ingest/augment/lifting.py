@@ -53,11 +53,12 @@ by one they give the object a tail metres long. Here no border pixel places a vo
    bottom pixels, keeps the depth fit's scale ("depth-fit" path, with the reason).
    The contact's scale has its own uncertainty (:func:`_contact_sigma`: the contact row's
    quantisation, the object ending anywhere between two pixel centres, 0.1-0.2 % at 10-20 m; the
-   road fit's prediction error; the contact pixels' spread). :func:`anchored_surface` measures it
+   road fit's prediction error; the contact pixels' spread; the half-row extrapolation, exact for a
+   plane, off by up to its size on a curved underside). :func:`anchored_surface` measures it
    first against the depth fit as it is: where the two agree within :data:`AGREE_SIGMAS` of
-   that uncertainty, the fit is the more precise and is kept untouched (steps 0 and 2 not
-   applied; on sharp depth the surface is then the per-pixel lifting's, voxel for voxel); where
-   they disagree the fit is wrong at the object and steps 0 and 2 fix it. The depth fit's own
+   that uncertainty, the contact cannot tell the fit wrong and the fit is kept untouched (steps
+   0 and 2 not applied; on sharp depth the surface is then the per-pixel lifting's, voxel for
+   voxel); where they disagree the fit is wrong at the object and steps 0 and 2 fix it. The depth fit's own
    uncertainty at the object (:attr:`LocalCorrection.sigma`) is recorded beside it.
 3. Thickness. The visible surface is one side of a solid: each pixel's ray is filled from its
    distance d to the mirror image of the surface about the plane at d_near + w / 2, i.e. to
@@ -454,10 +455,13 @@ def ground_anchor(
     at = pix[bottom][hit][contact]
     above = image[np.maximum(at[:, 1] - 1, 0), at[:, 0]]
     slope = float(np.nanmedian((own - above) / own)) if np.isfinite(above).any() else 0.0
-    own = own * (1 + 0.5 * float(np.clip(slope, -MAX_CONTACT_SLOPE, MAX_CONTACT_SLOPE)))
+    extrapolation = 0.5 * float(np.clip(slope, -MAX_CONTACT_SLOPE, MAX_CONTACT_SLOPE))
+    own = own * (1 + extrapolation)
     per_pixel = road_distance / own
     scale = float(np.median(per_pixel))
-    sigma = _contact_sigma(at, road_distance, per_pixel, road, points[near], origin[:2], K, T_lidar_cam)
+    sigma = _contact_sigma(
+        at, road_distance, per_pixel, road, points[near], origin[:2], K, T_lidar_cam, extrapolation
+    )
     if not abs(np.log(scale)) <= np.log1p(ANCHOR_TOLERANCE):
         return fallback(
             f"the road contact would move the object by a factor {scale:.3f} "
@@ -479,6 +483,7 @@ def _contact_sigma(
     origin: F64,
     K: NDArray[np.floating],
     T_lidar_cam: F64,
+    extrapolation: float = 0.0,
 ) -> float:
     """Relative uncertainty of the contact scale from the contact pixels (C, 2), their road
     distances (C,) metres and contact scales (C,), the road model and its LiDAR points (G, 3):
@@ -486,7 +491,8 @@ def _contact_sigma(
     v + 1: uniform over half the relative change of a flat road's distance between those rows,
     over sqrt(distinct contact rows)), the road fit's prediction error (its inliers' robust sigma
     times sqrt(6 / inliers), over the camera's height above the road along the ray) and the
-    contact pixels' spread (1.4826 MAD / sqrt(C)), added in quadrature."""
+    contact pixels' spread (1.4826 MAD / sqrt(C)) and the half-row ``extrapolation`` of the
+    contact pixels' distance (relative; uniform over +- its size), added in quadrature."""
     fall = [-(unit_rays(contact + np.array([0.0, dv]), K) @ T_lidar_cam[:3, :3].T)[:, 2] for dv in (0.0, 1.0)]
     step = float(np.median(np.abs(np.log(fall[1] / fall[0]))))  # a flat road's distance is h / fall
     quantisation = step / 2 / np.sqrt(3) / np.sqrt(len(np.unique(contact[:, 1])))
@@ -495,7 +501,9 @@ def _contact_sigma(
     prediction = 1.4826 * float(np.median(np.abs(residual))) * np.sqrt(6 / max(int(inlier.sum()), 1))
     height = float(np.median(road_distance * 0.5 * (fall[0] + fall[1])))
     spread = 1.4826 * float(np.median(np.abs(per_pixel - np.median(per_pixel)))) / np.sqrt(len(per_pixel))
-    return float(np.sqrt(quantisation**2 + (prediction / height) ** 2 + spread**2))
+    # The half-row extrapolation is exact for a plane, off by up to its own size on a curved underside.
+    shape = abs(extrapolation) / np.sqrt(3)
+    return float(np.sqrt(quantisation**2 + (prediction / height) ** 2 + spread**2 + shape**2))
 
 
 def anchored_surface(
@@ -515,8 +523,8 @@ def anchored_surface(
     distances at the chosen scale), the anchor and the local correction.
 
     The contact's scale is first measured against the depth fit as it is. Where they agree within
-    :data:`AGREE_SIGMAS` of the contact's own uncertainty (:attr:`Anchor.scale_sigma`), the fit is
-    the more precise of the two and is kept untouched (path ``depth-fit``, neither the local
+    :data:`AGREE_SIGMAS` of the contact's own uncertainty (:attr:`Anchor.scale_sigma`), the contact
+    cannot tell the fit wrong and the fit is kept untouched (path ``depth-fit``, neither the local
     correction nor the contact applied; keeping it costs at most that many sigmas of scale). Where
     they disagree, the fit is wrong at the object: the local correction is applied and the contact
     fixes the scale (path ``ground``), unless the contact is refused (fallback ``depth-fit``)."""
