@@ -12,7 +12,9 @@ window and grids per task). ``map_ordered(fn, jobs)`` is the one-function case.
 - ``threads``: a thread pool (the kernels release the GIL: numba ``nogil`` loops, numpy I/O).
 - ``processes``: a pool of spawned processes; each ``fn`` is pickled once (not per job) and
   unpickled once per worker, which keeps it (and its state, a window of read scans) from job to job
-  until a task of another function comes (:class:`LatestFunction`).
+  until a task of another function comes (:class:`LatestFunction`). Results come back through
+  files (:mod:`occ_ingest.execution.handoff`), so a worker killed while it hands one over breaks
+  the pool (which is restarted) instead of hanging it.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, Thre
 from typing import Any, Protocol, TypeVar, runtime_checkable
 
 from occ_ingest.errors import WorkerError
+from occ_ingest.execution.handoff import ResultFolder
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -244,7 +247,8 @@ class ProcessExecutor(_OneFunction):
     Spawned rather than forked: the parent may run threads (progress display, numba's OpenMP pool),
     which a fork would copy in an undefined state. ``preload``: modules each worker imports as it
     starts, while the caller prepares the jobs. A worker that dies (killed, out of memory) breaks
-    the pool: a new one is started and the unfinished jobs are submitted again.
+    the pool: a new one is started and the unfinished jobs are submitted again. Workers hand their
+    results over through files in :attr:`results` (removed on :meth:`close`).
     """
 
     name = "processes"
@@ -253,6 +257,7 @@ class ProcessExecutor(_OneFunction):
         self.workers = workers
         self.preload = preload
         self.restarts = 0  # pools started again after a worker died
+        self.results = ResultFolder()
         self._pool: ProcessPoolExecutor | None = self._new_pool()
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -264,11 +269,11 @@ class ProcessExecutor(_OneFunction):
 
     def map_tasks(self, tasks: Iterable[tuple[Callable[[J], R], J]]) -> Generator[R, None, None]:
         keys = FunctionKeys(lambda fn: pickle.dumps(fn, protocol=pickle.HIGHEST_PROTOCOL))
-        if self._pool is None:
-            self._pool = self._new_pool()
+        if self._pool is None:  # closed, used again
+            self._pool, self.results = self._new_pool(), ResultFolder()
 
         def submit_to(pool: ProcessPoolExecutor) -> Submit[tuple[Callable[[J], R], J], R]:
-            return lambda task: pool.submit(_call, *keys(task[0]), task[1])  # type: ignore[arg-type]
+            return lambda task: self.results.submit(pool, _call, *keys(task[0]), task[1])
 
         def restart() -> Submit[tuple[Callable[[J], R], J], R]:
             if self._pool is not None:
@@ -284,6 +289,7 @@ class ProcessExecutor(_OneFunction):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        self.results.close()
 
     def worker_pids(self) -> list[int]:
         """Process ids of this pool's workers (for tests that kill one)."""
