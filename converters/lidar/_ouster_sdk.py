@@ -186,6 +186,18 @@ class PacketAssembler:
         self._format = core.PacketFormat(sensor.info)
         self._size = int(self._format.lidar_packet_size)
 
+    def packet(self, buf: bytes | NDArray[np.uint8]) -> Any | None:
+        """The ``LidarPacket`` of a buffer, or None when it is not one of this sensor's (another
+        size, or ids that do not match the metadata): what the SDK's pcap reader skips."""
+        data = np.frombuffer(buf, dtype=np.uint8) if isinstance(buf, bytes) else np.asarray(buf, np.uint8)
+        if data.size != self._size:
+            return None
+        packet = self._core.LidarPacket(self._format)
+        packet.buf[:] = data
+        if packet.validate(self.sensor.info) != self._core.PacketValidationFailure.NONE:
+            return None
+        return packet
+
     def _packet(self, buf: bytes | NDArray[np.uint8], where: str) -> Any:
         data = np.frombuffer(buf, dtype=np.uint8) if isinstance(buf, bytes) else np.asarray(buf, np.uint8)
         # ouster_ros < 0.10 recorded one byte more than the packet.
@@ -196,23 +208,30 @@ class PacketAssembler:
                 f"{where}: a lidar packet of {data.size} bytes, but the metadata "
                 f"({self.sensor.summary()}) expects {self._size}: metadata of another sensor mode?"
             )
-        packet = self._core.LidarPacket(self._format)
-        packet.buf[:] = data
-        if packet.validate(self.sensor.info) != self._core.PacketValidationFailure.NONE:
+        packet = self.packet(data)
+        if packet is None:
             raise FormatError(
                 f"{where}: lidar packets do not match the metadata ({self.sensor.summary()}, "
                 f"init_id {self.sensor.info.init_id}): metadata of another sensor or session?"
             )
         return packet
 
+    def packet_frame_id(self, packet: Any) -> int:
+        """The frame counter of a ``LidarPacket``."""
+        return int(self._format.frame_id(packet.buf))
+
     def frame_id(self, buf: bytes | NDArray[np.uint8], where: str) -> int:
         """The frame counter of one packet (checks its size and init_id against the metadata)."""
-        return int(self._format.frame_id(self._packet(buf, where).buf))
+        return self.packet_frame_id(self._packet(buf, where))
 
     def assemble(self, buffers: Iterable[bytes | NDArray[np.uint8]], where: str) -> FrameReturns:
         """One frame from the packet buffers of that frame (missing columns stay invalid)."""
+        return self.assemble_packets(self._packet(buf, where) for buf in buffers)
+
+    def assemble_packets(self, packets: Iterable[Any]) -> FrameReturns:
+        """One frame from the ``LidarPacket`` s of that frame (missing columns stay invalid)."""
         batcher = self._core.FrameBatcher(self.sensor.info)
         frame = self._core.LidarFrame(self.sensor.info)
-        for buf in buffers:
-            batcher.batch(self._packet(buf, where), frame)
+        for packet in packets:
+            batcher.batch(packet, frame)
         return self.sensor.returns(frame)

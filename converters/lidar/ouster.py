@@ -12,16 +12,17 @@ The SDK is imported only by converters/lidar/_ouster_sdk.py (the ``ouster`` extr
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from itertools import takewhile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from occ_ingest.converters.lidar._ouster_sdk import FrameReturns, PacketAssembler, Recording, SensorModel
+from occ_ingest.converters.lidar.pcap import udp_datagrams
 from occ_ingest.converters.ros.bag import BagSource, TopicSummary
 from occ_ingest.errors import FormatError, InputError
 from occ_ingest.formats.scan import read_labels, semantic_ids
@@ -31,15 +32,6 @@ from occ_ingest.scan_source import ClosingSource, Scan, SourceOptions
 PACKET_TYPE = "ouster_ros/msg/PacketMsg"
 METADATA_TYPE = "std_msgs/msg/String"
 RECORDING_SUFFIXES = (".pcap", ".osf")
-_PCAP_MAGICS = {
-    b"\xd4\xc3\xb2\xa1": "<",
-    b"\x4d\x3c\xb2\xa1": "<",
-    b"\xa1\xb2\xc3\xd4": ">",
-    b"\xa1\xb2\x3c\x4d": ">",
-}
-_PCAP_HEADER_BYTES = 24
-_RECORD_HEADER_BYTES = 16
-_WALK_CHUNK_BYTES = 1 << 20
 
 
 def scan_labels(folder: Path | None, index: int, count: int) -> NDArray[np.uint16] | None:
@@ -92,43 +84,6 @@ def find_metadata(recording: Path) -> Path:
     return scored[best][0]
 
 
-def check_pcap_records(path: Path) -> int:
-    """Walk the record headers of a classic pcap; returns the record count.
-
-    libpcap (and so the SDK) silently drops a last record cut short, so a truncated copy would
-    read as a shorter recording.
-
-    Raises:
-        FormatError: not a classic pcap, or the file ends inside a record.
-    """
-    size = path.stat().st_size
-    with path.open("rb") as stream:
-        header = stream.read(_PCAP_HEADER_BYTES)
-        order = _PCAP_MAGICS.get(header[:4])
-        if order is None or len(header) < _PCAP_HEADER_BYTES:
-            raise FormatError(
-                f"{path}: not a pcap file (expected the libpcap magic number; pcapng is not read)"
-            )
-        record = struct.Struct(order + "IIII")
-        offset, count = _PCAP_HEADER_BYTES, 0
-        buffer, base = b"", offset  # file bytes [base, base + len(buffer))
-        while offset + _RECORD_HEADER_BYTES <= size:
-            if offset + _RECORD_HEADER_BYTES > base + len(buffer):
-                stream.seek(offset)
-                buffer, base = stream.read(_WALK_CHUNK_BYTES), offset
-            included = record.unpack_from(buffer, offset - base)[2]
-            if offset + _RECORD_HEADER_BYTES + included > size:
-                break
-            offset += _RECORD_HEADER_BYTES + included
-            count += 1
-    if offset != size:
-        raise FormatError(
-            f"{path}: truncated: the file ends inside packet record {count + 1} "
-            f"(byte {offset} of {size}); copy the recording again"
-        )
-    return count
-
-
 def frame_to_scan(returns: FrameReturns, labels: NDArray[np.uint16] | None, where: str) -> Scan:
     """A :class:`Scan` from one frame's returns (times from the column timestamps)."""
     if returns.points.shape[0] == 0:
@@ -162,18 +117,92 @@ class _Monotonic:
                 )
 
 
+@dataclass(frozen=True)
+class _PcapFrame:
+    """Where one frame's lidar packets are in a pcap: the records in bytes [start, end)."""
+
+    frame_id: int
+    start: int
+    end: int
+    packets: int
+
+
+class PcapRecording:
+    """An Ouster pcap and its metadata JSON, indexed by occ-ingest (not by the SDK): the byte span
+    of each frame's packets, from one walk of the file. ``frames``: an index made before (a process
+    worker gets the parent's, so a long recording is walked once, not once per worker).
+
+    Packets are the UDP datagrams of the metadata's lidar packet size whose ids match the metadata
+    (the SDK's pcap reader skips the others too); a frame is a run of packets with one frame id,
+    batched by the SDK's ``FrameBatcher`` as its own pcap reader batches them.
+    """
+
+    def __init__(self, path: Path, meta: Path, frames: list[_PcapFrame] | None = None) -> None:
+        self.path = path
+        self.sensor = SensorModel.from_json(read_text(meta, "Ouster sensor metadata JSON"), str(meta))
+        self._assembler = PacketAssembler(self.sensor)
+        self.frames = self._index() if frames is None else frames
+
+    def _packets(self, start: int | None = None, stop: int | None = None) -> Iterator[tuple[int, int, Any]]:
+        """``(start, end, LidarPacket)`` of the sensor's packets in bytes [start, stop)."""
+        for datagram in udp_datagrams(self.path, start, stop):
+            packet = self._assembler.packet(datagram.payload)
+            if packet is not None:
+                yield datagram.start, datagram.end, packet
+
+    def _index(self) -> list[_PcapFrame]:
+        frames: list[_PcapFrame] = []
+        for start, end, packet in self._packets():
+            frame_id = self._assembler.packet_frame_id(packet)
+            if frames and frames[-1].frame_id == frame_id:
+                last = frames[-1]
+                frames[-1] = _PcapFrame(
+                    frame_id, min(last.start, start), max(last.end, end), last.packets + 1
+                )
+            else:
+                frames.append(_PcapFrame(frame_id, start, end, 1))
+        return frames
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def returns(self, index: int) -> FrameReturns:
+        frame = self.frames[index]
+        packets = (
+            packet
+            for _, _, packet in self._packets(frame.start, frame.end)
+            if self._assembler.packet_frame_id(packet) == frame.frame_id
+        )
+        return self._assembler.assemble_packets(packets)
+
+    def close(self) -> None:
+        """Nothing stays open (each read opens the file)."""
+
+
 class OusterRecordingSource(ClosingSource):
     """An Ouster pcap (with its metadata JSON) or OSF file; see the module docstring for conventions.
 
-    Pickled as its paths: an unpickled copy (a process worker) opens and indexes the file itself.
+    A pcap is indexed once (:class:`PcapRecording`) and pickled with its index: an unpickled copy
+    (a process worker) reads its frames from the offsets without walking the file again. An OSF
+    (which holds its own chunk index) is pickled as its path and reopened by the SDK.
     """
 
-    def __init__(self, path: Path, meta: Path | None, labels: Path | None = None) -> None:
+    def __init__(
+        self,
+        path: Path,
+        meta: Path | None,
+        labels: Path | None = None,
+        pcap_frames: list[_PcapFrame] | None = None,
+    ) -> None:
         self.path = path
         self.meta = meta
         self.name = path.stem
         self._labels = labels
-        self._recording = Recording(path, meta)
+        self._recording: PcapRecording | Recording = (
+            PcapRecording(path, meta, pcap_frames)
+            if path.suffix == ".pcap" and meta is not None
+            else Recording(path, meta)
+        )
         self._order = _Monotonic(str(path))
         if len(self._recording) == 0:
             sensor = self._recording.sensor
@@ -183,8 +212,9 @@ class OusterRecordingSource(ClosingSource):
                 "another sensor, mode or session?"
             )
 
-    def __reduce__(self) -> tuple[type[OusterRecordingSource], tuple[Path, Path | None, Path | None]]:
-        return OusterRecordingSource, (self.path, self.meta, self._labels)
+    def __reduce__(self) -> tuple[type[OusterRecordingSource], tuple[object, ...]]:
+        frames = self._recording.frames if isinstance(self._recording, PcapRecording) else None
+        return OusterRecordingSource, (self.path, self.meta, self._labels, frames)
 
     def __len__(self) -> int:
         return len(self._recording)
@@ -228,7 +258,6 @@ def open_ouster(path: Path, options: SourceOptions) -> OusterRecordingSource:
         meta = options.meta if options.meta is not None else find_metadata(path)
         if not meta.is_file():
             raise InputError(f"{meta}: sensor metadata file not found")
-        check_pcap_records(path)
     return OusterRecordingSource(path, meta, options.labels)
 
 

@@ -12,10 +12,10 @@ import pytest
 from occ_ingest.converters.lidar.ouster import (
     OusterPacketBagSource,
     OusterRecordingSource,
-    check_pcap_records,
     find_metadata,
     open_ouster,
 )
+from occ_ingest.converters.lidar.pcap import check_records
 from occ_ingest.converters.lidar.pointcloud2 import open_rosbag_lidar
 from occ_ingest.errors import DependencyError, FormatError, InputError
 from occ_ingest.formats.poses import read_poses
@@ -174,7 +174,7 @@ def test_truncated_pcap(tmp_path: Path) -> None:
     cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(FormatError, match=r"cut.pcap: truncated: the file ends inside packet record \d+"):
         open_ouster(cut, SourceOptions(meta=fixture_path(META)))
-    assert check_pcap_records(fixture_path(PCAP)) > 0
+    assert check_records(fixture_path(PCAP)) == 222
     osf = fixture_path(OSF).read_bytes()
     (tmp_path / "cut.osf").write_bytes(osf[: len(osf) * 9 // 10])
     with pytest.raises(FormatError, match=r"cut.osf: no sensor metadata in it \(a truncated"):
