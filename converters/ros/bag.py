@@ -8,6 +8,7 @@ and message counts when no (or more than one) pair matches.
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import re
@@ -125,6 +126,68 @@ class _BoundedPath(PosixPath):  # Path itself cannot be subclassed in 3.11 (fcnt
         return super().open(mode, buffering, encoding, errors, newline)
 
 
+MAX_CHUNK_BYTES = 1 << 30  # what one MCAP chunk may hold uncompressed (one message of a few hundred MB fits)
+# The most each codec's format can make of n compressed bytes: an LZ4 sequence grows by at most
+# 255 bytes per input byte; a zstd block (at most 128 KiB out) can be a 4-byte RLE block.
+_CODEC_RATIOS = {"lz4": 256, "zstd": 32768}
+_CODEC_SLACK_BYTES = 1 << 17  # frame headers, one block
+
+
+def _at_most(new_decompressor: Any, data: bytes, limit: int) -> bytes:
+    """The frames of ``data`` decompressed, stopping at ``limit`` bytes of output."""
+    out = bytearray()
+    view = memoryview(data)
+    while view.nbytes and len(out) < limit:
+        decompressor = new_decompressor()
+        out += decompressor.decompress(view, max_length=limit - len(out))
+        if not decompressor.eof:  # the limit reached, or the data cut short
+            break
+        view = memoryview(decompressor.unused_data or b"")
+    return bytes(out)
+
+
+@functools.cache
+def _bounded_chunks() -> None:
+    """Make rosbags decompress an MCAP chunk without trusting its claimed uncompressed size.
+
+    rosbags decompresses a chunk whole and only then compares the result with the size its header
+    claims: a damaged chunk (or a decompression bomb) can make it allocate far more than the file
+    holds. Here the claim must be one the compressed bytes can yield (the codec's largest ratio,
+    and at most :data:`MAX_CHUNK_BYTES`), and decompression stops one byte past it (rosbags then
+    raises its size mismatch). Valid chunks decompress to the same bytes. Idempotent; rosbags
+    versions without ``DECOMPRESSORS`` are left as they are.
+    """
+    try:
+        import lz4.frame  # rosbags' own dependency, as zstd is
+        from rosbags.rosbag2 import ReaderError, storage_mcap
+    except ImportError:
+        return
+    table = getattr(storage_mcap, "DECOMPRESSORS", None)
+    if not isinstance(table, dict):
+        return
+    makers: dict[str, Any] = {"lz4": lz4.frame.LZ4FrameDecompressor}
+    zstd = getattr(storage_mcap, "zstd", None)
+    if zstd is not None:
+        makers["zstd"] = zstd.ZstdDecompressor
+
+    def bounded(codec: str) -> Any:
+        def decompress(data: bytes, size: int) -> bytes:
+            limit = min(_CODEC_RATIOS[codec] * len(data) + _CODEC_SLACK_BYTES, MAX_CHUNK_BYTES)
+            if size > limit:
+                raise ReaderError(
+                    f"a {codec} chunk of {len(data)} bytes claims {size} bytes uncompressed "
+                    f"(at most {limit} can come from it): a damaged chunk header"
+                )
+            try:
+                return _at_most(makers[codec], data, size + 1)
+            except Exception as err:  # the codec's own error on damaged data
+                raise ReaderError(f"a damaged {codec} chunk ({_detail(err)})") from err
+
+        return decompress
+
+    storage_mcap.DECOMPRESSORS = {**table, **{codec: bounded(codec) for codec in makers}}
+
+
 def _expand_paths(paths: Sequence[Path]) -> list[Path]:
     if not paths:
         raise InputError("no bag given")
@@ -171,6 +234,7 @@ class BagSource:
         # is only needed for ROS 2 bags, which may lack them.
         is_ros1 = all(p.suffix == ".bag" for p in self.paths)
         store = None if is_ros1 else get_typestore(Stores.ROS2_HUMBLE)
+        _bounded_chunks()
         try:
             reader = AnyReader([_BoundedPath(p) for p in self.paths], default_typestore=store)
             reader.open()
