@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -14,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from occ_ingest.errors import InputError
+from occ_ingest.errors import InputError, WorkerError
 from occ_ingest.execution import handoff
 from occ_ingest.execution.handoff import FOLDER_PREFIX, RemoteTraceback, ResultFolder, remove_stale_folders
-from occ_ingest.execution.local import ProcessExecutor
+from occ_ingest.execution.local import MAX_RESTARTS, ProcessExecutor
 
 
 def grid(n: int) -> np.ndarray:
@@ -97,3 +98,21 @@ def test_the_process_executor_removes_its_folder() -> None:
     assert next(iter(executor.map_ordered(grid, [3])))[0, 0, 0] == 3  # used again after close
     executor.close()
     assert not executor.results.path.exists()
+
+
+def die(n: int) -> int:
+    os.kill(os.getpid(), signal.SIGKILL)
+    return n
+
+
+def test_workers_that_keep_dying_end_in_one_error() -> None:
+    """Every pool restart loses its worker again: after MAX_RESTARTS the run ends with the
+    project's WorkerError (the CLI's one error line), and no result file is left."""
+    executor = ProcessExecutor(1)
+    try:
+        with pytest.raises(WorkerError, match="a worker process died while computing a frame"):
+            list(executor.map_ordered(die, [1, 2]))
+        assert executor.restarts == MAX_RESTARTS
+        assert list(executor.results.path.iterdir()) == []
+    finally:
+        executor.close()
