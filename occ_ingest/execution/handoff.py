@@ -100,6 +100,11 @@ def results_base() -> Path:
     return Path(tempfile.gettempdir())
 
 
+def _cancel(task: Future[Any] | None) -> None:
+    if task is not None:
+        task.cancel()
+
+
 class ResultFolder:
     """The folder one executor's workers write their results in (made on construction)."""
 
@@ -115,7 +120,11 @@ class ResultFolder:
         path = str(self.path / f"{uuid.uuid4().hex}.pickle")
         task = pool.submit(run_to_file, path, fn, *args)
         result: Future[Any] = Future()
-        result.add_done_callback(lambda done: done.cancelled() and task.cancel())
+        # Weakly: a strong reference would make a cycle (task -> hand_over -> result -> task) that
+        # keeps every result's arrays alive until the cyclic collector runs, which large arrays
+        # do not prompt: the parent's memory would grow with every frame.
+        weak_task = weakref.ref(task)
+        result.add_done_callback(lambda done: done.cancelled() and _cancel(weak_task()))
 
         def hand_over(task: Future[str]) -> None:
             # In the pool's manager thread (where the pool would unpickle a piped result). The file

@@ -3,12 +3,14 @@ and no file outlives its task, the executor, or a killed process's executor."""
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import signal
 import subprocess
 import sys
 import time
+import weakref
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -115,4 +117,20 @@ def test_workers_that_keep_dying_end_in_one_error() -> None:
         assert executor.restarts == MAX_RESTARTS
         assert list(executor.results.path.iterdir()) == []
     finally:
+        executor.close()
+
+
+def test_results_are_freed_without_the_cyclic_collector() -> None:
+    """A result is freed as soon as the caller drops it (no reference cycle through the futures'
+    callbacks keeps its arrays until a collection that large arrays never prompt)."""
+    executor = ProcessExecutor(1)
+    freed: list[weakref.ref[np.ndarray]] = []
+    gc.disable()
+    try:
+        for value in executor.map_ordered(grid, range(6)):
+            freed.append(weakref.ref(value))
+            del value
+        assert [ref() is None for ref in freed] == [True] * 6
+    finally:
+        gc.enable()
         executor.close()
