@@ -100,11 +100,6 @@ def results_base() -> Path:
     return Path(tempfile.gettempdir())
 
 
-def _cancel(task: Future[Any] | None) -> None:
-    if task is not None:
-        task.cancel()
-
-
 class ResultFolder:
     """The folder one executor's workers write their results in (made on construction)."""
 
@@ -124,7 +119,13 @@ class ResultFolder:
         # keeps every result's arrays alive until the cyclic collector runs, which large arrays
         # do not prompt: the parent's memory would grow with every frame.
         weak_task = weakref.ref(task)
-        result.add_done_callback(lambda done: done.cancelled() and _cancel(weak_task()))
+
+        def cancel_task(done: Future[Any]) -> None:
+            running = weak_task()
+            if done.cancelled() and running is not None:
+                running.cancel()
+
+        result.add_done_callback(cancel_task)
 
         def hand_over(task: Future[str]) -> None:
             # In the pool's manager thread (where the pool would unpickle a piped result). The file
