@@ -39,9 +39,14 @@ def fixture_path(relative: str) -> Path:
 
 
 @pytest.fixture
-def run_cli(capsys: pytest.CaptureFixture[str]):  # type: ignore[no-untyped-def]
-    """Run ``occ-ingest ARGS`` in-process; returns (exit code, stdout, stderr)."""
+def run_cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):  # type: ignore[no-untyped-def]
+    """Run ``occ-ingest ARGS`` in-process; returns (exit code, stdout, stderr).
+
+    At 80 columns, the width rich gives captured output when ``COLUMNS`` is not set: the tests'
+    text assertions must not depend on the width of the terminal (or runner) the suite runs in."""
     from occ_ingest.cli import main
+
+    monkeypatch.setenv("COLUMNS", "80")
 
     def run(*args: object) -> tuple[int, str, str]:
         code = main([str(a) for a in args])
