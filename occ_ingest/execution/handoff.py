@@ -101,13 +101,23 @@ def results_base() -> Path:
 
 
 class ResultFolder:
-    """The folder one executor's workers write their results in (made on construction)."""
+    """The folder one executor's workers write their results in (made at the first task: an
+    executor made but never used, e.g. at a module's import in a worker, makes none)."""
 
     def __init__(self, base: Path | None = None) -> None:
-        base = results_base() if base is None else base
-        remove_stale_folders(base)
-        self.path = Path(tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-", dir=base))
-        self._remove = weakref.finalize(self, shutil.rmtree, self.path, ignore_errors=True)
+        self._base = base
+        self._path: Path | None = None
+        self._remove: weakref.finalize[Any, Any] | None = None
+
+    @property
+    def path(self) -> Path:
+        """The folder (made, and stale ones of killed processes removed, on first use)."""
+        if self._path is None:
+            base = results_base() if self._base is None else self._base
+            remove_stale_folders(base)
+            self._path = Path(tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-", dir=base))
+            self._remove = weakref.finalize(self, shutil.rmtree, self._path, ignore_errors=True)
+        return self._path
 
     def submit(self, pool: ProcessPoolExecutor, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         """``fn(*args)`` run by ``pool``, its result handed over through a file of this folder.
@@ -156,4 +166,5 @@ class ResultFolder:
 
     def close(self) -> None:
         """Remove the folder and every file still in it."""
-        self._remove()
+        if self._remove is not None:
+            self._remove()
