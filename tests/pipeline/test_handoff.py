@@ -92,9 +92,10 @@ def test_results_go_to_dev_shm_only_with_room(monkeypatch: pytest.MonkeyPatch, t
 
 def test_the_process_executor_removes_its_folder() -> None:
     base = handoff.results_base()
-    before = set(base.glob(f"{FOLDER_PREFIX}*"))
+    mine = f"{FOLDER_PREFIX}{os.getpid()}-*"
+    before = set(base.glob(mine))
     executor = ProcessExecutor(1)
-    assert set(base.glob(f"{FOLDER_PREFIX}*")) == before  # none until a task runs
+    assert set(base.glob(mine)) == before  # none until a task runs
     assert list(executor.map_ordered(grid, [1, 2]))[1][0, 0, 0] == 2
     path = executor.results.path
     assert path.is_dir() and list(path.iterdir()) == []
