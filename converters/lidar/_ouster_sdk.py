@@ -138,7 +138,8 @@ class SensorModel:
 
 
 class Recording:
-    """An indexed pcap (with its metadata JSON) or OSF file of one sensor, random access."""
+    """An OSF file (or a pcap with its metadata JSON, indexed by the SDK) of one sensor, random
+    access; occ-ingest reads pcaps through its own index (ouster.PcapRecording)."""
 
     def __init__(self, path: Path, meta: Path | None) -> None:
         _core()
