@@ -98,6 +98,16 @@ def mostly_plain(classes: NDArray[np.integer], label_map: LabelMap) -> bool:
     return bool(occupied > 0 and np.count_nonzero(np.isin(cls, plain_classes(label_map))) * 2 > occupied)
 
 
+def class_height_table(label_map: LabelMap, n_z: int) -> NDArray[np.uint8]:
+    """(256, n_z, 3) RGB of class c in layer z as :func:`voxel_colors` gives it with ``by_height``:
+    the height colour of the layer for the plain classes, :func:`class_palette` for the others
+    (look up many voxels at once; build it once per label map)."""
+    table = np.repeat(class_palette(label_map)[:, None, :], n_z, axis=1)
+    plain = [c for c in plain_classes(label_map) if 0 <= c < 256]
+    table[plain] = height_colors(np.arange(n_z), n_z)
+    return table
+
+
 def voxel_colors(
     classes: NDArray[np.integer],
     z_index: NDArray[np.integer],
@@ -109,11 +119,9 @@ def voxel_colors(
     """(..., 3) RGB of voxels' classes (:func:`class_palette`); with ``by_height`` the plain
     (ignored / inlier) voxels take the height colour of their layer ``z_index`` instead."""
     cls = np.asarray(classes).astype(np.uint8, copy=False)
-    rgb = class_palette(label_map)[cls]
-    if by_height:
-        plain = np.isin(cls, plain_classes(label_map))
-        rgb[plain] = height_colors(np.broadcast_to(z_index, cls.shape)[plain], n_z)
-    return rgb
+    if not by_height:
+        return class_palette(label_map)[cls]
+    return class_height_table(label_map, n_z)[cls, np.broadcast_to(z_index, cls.shape)]
 
 
 def grid_colors(classes: NDArray[np.integer], label_map: LabelMap) -> NDArray[np.uint8]:

@@ -7,7 +7,7 @@ into frame a. All functions are pure and vectorised.
 
 from __future__ import annotations
 
-import itertools
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,13 +43,36 @@ def voxel_set(
     if mask.shape != grid.dims:
         raise FormatError(f"voxel grid shape {mask.shape}, expected {grid.dims}")
     flat = np.flatnonzero(mask)
-    index = np.stack(np.unravel_index(flat, grid.dims), axis=1)
-    centers = grid.voxel_centers(index).astype(np.float32)
     if values is None:
         vals = np.zeros(flat.size, dtype=np.uint16)
     else:
         vals = np.asarray(values).reshape(-1)[flat].astype(np.uint16)
-    return VoxelSet(centers=centers, values=vals)
+    return VoxelSet(centers=flat_voxel_centers(flat, grid), values=vals)
+
+
+@functools.lru_cache(maxsize=8)
+def _axis_centers(grid: VoxelGridSpec) -> tuple[NDArray[np.float32], ...]:
+    low = np.asarray(grid.min_corner, dtype=np.float64)
+    return tuple(
+        (low[axis] + (np.arange(n, dtype=np.float64) + 0.5) * grid.voxel_size).astype(np.float32)
+        for axis, n in enumerate(grid.dims)
+    )
+
+
+def flat_voxel_centers(
+    flat: NDArray[np.integer], grid: VoxelGridSpec = SEMANTIC_KITTI_GRID
+) -> NDArray[np.float32]:
+    """(N, 3) float32 centres (metres, grid frame) of the voxels of C-order linear ids ``flat``: the
+    values of ``grid.voxel_centers`` read from a per-axis lattice (no float64 (N, 3) arrays)."""
+    _, ny, nz = grid.dims
+    cx, cy, cz = _axis_centers(grid)
+    ix, rest = np.divmod(np.asarray(flat, dtype=np.int64), ny * nz)
+    iy, iz = np.divmod(rest, nz)
+    centers = np.empty((ix.size, 3), dtype=np.float32)
+    centers[:, 0] = cx[ix]
+    centers[:, 1] = cy[iy]
+    centers[:, 2] = cz[iz]
+    return centers
 
 
 def mask_surface(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -76,9 +99,12 @@ def block_any(mask: NDArray[np.bool_], factor: int) -> NDArray[np.bool_]:
     m = np.asarray(mask, dtype=bool)
     if factor < 1 or any(n % factor for n in m.shape):
         raise FormatError(f"block factor {factor} does not divide mask shape {m.shape}")
-    out = np.zeros(tuple(n // factor for n in m.shape), dtype=bool)
-    for dx, dy, dz in itertools.product(range(factor), repeat=3):
-        out |= m[dx::factor, dy::factor, dz::factor]
+    if factor == 1:
+        return m.copy()
+    out = m
+    for axis in range(3):  # one axis at a time: each pass shrinks what the next one reads
+        parts = [out[(slice(None),) * axis + (slice(k, None, factor),)] for k in range(factor)]
+        out = functools.reduce(np.logical_or, parts[1:], parts[0])
     return out
 
 

@@ -233,6 +233,16 @@ def top_voxels(occupied: NDArray[np.bool_]) -> NDArray[np.intp]:
     return occ.shape[2] - 1 - np.argmax(occ[:, :, ::-1], axis=2)
 
 
+def column_tops(flat: NDArray[np.integer], dims: tuple[int, int, int]) -> NDArray[np.intp]:
+    """Positions in ``flat`` (sorted C-order linear ids of the occupied voxels of a ``dims`` grid)
+    of each occupied column's highest voxel: what :func:`top_voxels` finds, from the occupied
+    voxels alone."""
+    column = np.asarray(flat) // dims[2]
+    last = np.ones(column.size, dtype=bool)
+    last[:-1] = column[1:] != column[:-1]
+    return np.flatnonzero(last)
+
+
 def birds_eye(
     occupied: NDArray[np.bool_],
     colors: NDArray[np.uint8],
@@ -244,17 +254,32 @@ def birds_eye(
     occupied voxel (:func:`top_voxels`; no colours of the whole grid needed). Returns
     (X * scale, Y * scale, 3) RGB with +x (forward) up and +y (left) to the left."""
     occ = np.asarray(occupied, dtype=bool)
-    nz = occ.shape[2]
     top = top_voxels(occ)
-    has = occ.any(axis=2)
-    xs, ys = np.nonzero(has)
-    image = np.empty((*occ.shape[:2], 3), dtype=np.uint8)
-    image[:] = background
+    xs, ys = np.nonzero(occ.any(axis=2))
     z = top[xs, ys]
-    shade = 0.5 + 0.5 * (z + 1) / nz
     rgb = colors[xs, ys] if colors.ndim == 3 else colors[xs, ys, z]
+    return birds_eye_columns(occ.shape, xs, ys, z, rgb, scale, background)
+
+
+def birds_eye_columns(
+    dims: tuple[int, ...],
+    xs: NDArray[np.integer],
+    ys: NDArray[np.integer],
+    z: NDArray[np.integer],
+    rgb: NDArray[np.uint8],
+    scale: int = 2,
+    background: tuple[int, int, int] = BACKGROUND,
+) -> NDArray[np.uint8]:
+    """:func:`birds_eye` of the occupied columns given as their (N,) x, y indices, (N,) top z index
+    and (N, 3) RGB of that voxel (in a grid of ``dims`` voxels)."""
+    nx, ny, nz = dims
+    image = np.empty((nx, ny, 3), dtype=np.uint8)
+    image[:] = background
+    shade = 0.5 + 0.5 * (np.asarray(z) + 1) / nz
     image[xs, ys] = np.rint(rgb * shade[:, None]).astype(np.uint8)
     image = image[::-1, ::-1]  # row 0 = farthest forward, column 0 = leftmost
+    if scale == 1:
+        return image
     return np.repeat(np.repeat(image, scale, axis=0), scale, axis=1)
 
 

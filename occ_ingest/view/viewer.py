@@ -54,9 +54,17 @@ from occ_ingest.grid import SEMANTIC_KITTI_GRID, VoxelGridSpec
 from occ_ingest.io import imagecodec
 from occ_ingest.io.outputs import check_file_output
 from occ_ingest.kernel.labelmap import EMPTY_LABEL, LabelMap
-from occ_ingest.view.colormaps import display_colors, grid_colors, mostly_plain, score_colors, voxel_colors
+from occ_ingest.view.colormaps import (
+    class_height_table,
+    class_palette,
+    display_colors,
+    grid_colors,
+    plain_classes,
+    score_colors,
+)
 from occ_ingest.view.geometry import (
     block_any,
+    flat_voxel_centers,
     lidar_poses_from_kitti,
     mask_surface,
     project_points,
@@ -64,7 +72,7 @@ from occ_ingest.view.geometry import (
     voxel_set,
 )
 from occ_ingest.view.predictions import PredictionFrame, ScoreSummary
-from occ_ingest.view.render import birds_eye, score_legend, top_voxels
+from occ_ingest.view.render import birds_eye, birds_eye_columns, column_tops, score_legend
 
 if TYPE_CHECKING:
     from occ_ingest.view.boxes import ShownBox
@@ -264,6 +272,47 @@ class VoxelStats:
         }
 
 
+@dataclass(frozen=True)
+class VoxelTables:
+    """Colour and class lookups of one label map on one grid, built once (a recorder's frames then
+    only index them): ``display`` (65536, 3) display colours (grey for unknown ids; cubes),
+    ``by_height`` (256, Z, 3) :func:`~occ_ingest.view.colormaps.class_height_table`, ``palette``
+    (256, 3) :func:`~occ_ingest.view.colormaps.class_palette`, the anomaly and plain class ids."""
+
+    display: NDArray[np.uint8]
+    by_height: NDArray[np.uint8]
+    palette: NDArray[np.uint8]
+    anomaly: NDArray[np.uint16]
+    plain: NDArray[np.int64]
+
+    @classmethod
+    def of(cls, label_map: LabelMap, grid: VoxelGridSpec = SEMANTIC_KITTI_GRID) -> VoxelTables:
+        display = np.full((0x10000, 3), 128, dtype=np.uint8)
+        for cid, rgb in display_colors(label_map).items():
+            display[cid] = rgb
+        return cls(
+            display=display,
+            by_height=class_height_table(label_map, grid.dims[2]),
+            palette=class_palette(label_map),
+            anomaly=np.asarray(label_map.anomaly_classes, dtype=np.uint16),
+            plain=np.asarray(plain_classes(label_map), dtype=np.int64),
+        )
+
+    def mostly_plain(self, class_ids: NDArray[np.integer]) -> bool:
+        """:func:`~occ_ingest.view.colormaps.mostly_plain` of the (N,) class ids of occupied voxels."""
+        return bool(class_ids.size and np.count_nonzero(np.isin(class_ids, self.plain)) * 2 > class_ids.size)
+
+    def colors(
+        self, class_ids: NDArray[np.integer], z: NDArray[np.integer], *, by_height: bool
+    ) -> NDArray[np.uint8]:
+        """(N, 3) RGB of voxels of (N,) ``class_ids`` in layers (N,) ``z`` (``voxel_colors``)."""
+        cls = np.asarray(class_ids).astype(np.uint8, copy=False)
+        if not by_height:
+            return self.palette[cls]
+        n_z = self.by_height.shape[1]  # one flat gather: ~4x faster than indexing two axes
+        return np.take(self.by_height.reshape(-1, 3), cls.astype(np.intp) * n_z + z, axis=0)
+
+
 def _log_voxels(
     rec: rr.RecordingStream,
     entity: str,
@@ -300,6 +349,13 @@ def _log_voxels(
     )
 
 
+def _check_styles(style: str, masks: str) -> None:
+    if style not in VOXEL_STYLES:
+        raise ConfigError(f"voxel style must be one of {', '.join(VOXEL_STYLES)}, got {style!r}")
+    if masks not in MASK_STYLES:
+        raise ConfigError(f"mask style must be one of {', '.join(MASK_STYLES)}, got {masks!r}")
+
+
 def log_voxel_grid(
     rec: rr.RecordingStream,
     classes: NDArray[np.integer],
@@ -325,41 +381,58 @@ def log_voxel_grid(
     Returns:
         The counts and the occupied voxels' (N, 3) centres and (N,) class ids (for projection).
     """
-    if style not in VOXEL_STYLES:
-        raise ConfigError(f"voxel style must be one of {', '.join(VOXEL_STYLES)}, got {style!r}")
-    if masks not in MASK_STYLES:
-        raise ConfigError(f"mask style must be one of {', '.join(MASK_STYLES)}, got {masks!r}")
+    _check_styles(style, masks)
     cls = np.asarray(classes)
-    occupied = cls != EMPTY_LABEL
-    semantic = voxel_set(occupied, cls, grid)
-    palette = np.full((0x10000, 3), 128, dtype=np.uint8)
-    for cid, rgb in display_colors(label_map).items():
-        palette[cid] = rgb
+    if cls.shape != grid.dims:
+        raise FormatError(f"voxel grid shape {cls.shape}, expected {grid.dims}")
+    flat = np.flatnonzero(cls != EMPTY_LABEL)
+    class_ids = cls.reshape(-1)[flat].astype(np.uint16)
+    tables = VoxelTables.of(label_map, grid)
+    return log_occupied_voxels(
+        rec, flat, class_ids, invalid, occluded, tables, grid=grid, style=style, masks=masks
+    )
+
+
+def log_occupied_voxels(
+    rec: rr.RecordingStream,
+    flat: NDArray[np.integer],
+    class_ids: NDArray[np.uint16],
+    invalid: NDArray[np.bool_] | None,
+    occluded: NDArray[np.bool_] | None,
+    tables: VoxelTables,
+    *,
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+    style: str = "points",
+    masks: str = "coarse",
+) -> tuple[VoxelStats, NDArray[np.float32], NDArray[np.uint16]]:
+    """:func:`log_voxel_grid` of the occupied voxels only: their sorted (N,) C-order linear ids
+    ``flat`` and (N,) ``class_ids`` (non-zero), with the label map's ``tables`` (built once)."""
+    _check_styles(style, masks)
+    centers = flat_voxel_centers(flat, grid)
     # STU/OccOoD maps: most voxels are "inlier"/ignored; colour those by height so the scene reads.
     height_rgb = None
-    if mostly_plain(semantic.values, label_map):
-        z = np.floor((semantic.centers[:, 2] - grid.min_corner[2]) / grid.voxel_size).astype(np.int64)
-        height_rgb = voxel_colors(semantic.values, z, grid.dims[2], label_map, by_height=True)
+    if tables.mostly_plain(class_ids):
+        height_rgb = tables.colors(class_ids, np.asarray(flat) % grid.dims[2], by_height=True)
     _log_voxels(
         rec,
         f"{VOXELS}/semantic",
-        semantic.centers,
-        semantic.values,
+        centers,
+        class_ids,
         color=height_rgb,
         grid=grid,
         style=style,
         radius_scale=1.0,
-        palette=palette,
+        palette=tables.display,
     )
 
-    anomaly = np.isin(semantic.values, np.asarray(label_map.anomaly_classes, dtype=np.uint16))
+    anomaly = np.isin(class_ids, tables.anomaly)
     half = grid.voxel_size * 0.5 * 1.08
     rec.log(
         f"{VOXELS}/anomaly",
         rr.Boxes3D(
-            centers=semantic.centers[anomaly],
+            centers=centers[anomaly],
             half_sizes=[(half, half, half)],
-            class_ids=semantic.values[anomaly],
+            class_ids=class_ids[anomaly],
             colors=[ANOMALY_BOX_COLOR],
             fill_mode="solid",
             show_labels=False,  # the label box would hide the few voxels it names
@@ -391,15 +464,32 @@ def log_voxel_grid(
             grid=draw_grid,
             style=style,
             radius_scale=0.6,
-            palette=palette,
+            palette=tables.display,
         )
     stats = VoxelStats(
-        occupied=len(semantic),
+        occupied=int(class_ids.size),
         anomaly=int(np.count_nonzero(anomaly)),
         invalid=counts["invalid"],
         occluded=counts["occluded"],
     )
-    return stats, semantic.centers, semantic.values
+    return stats, centers, class_ids
+
+
+def log_dataset_bev(
+    rec: rr.RecordingStream,
+    flat: NDArray[np.integer],
+    class_ids: NDArray[np.integer],
+    tables: VoxelTables,
+    grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
+) -> None:
+    """The bird's-eye view of the occupied voxels (sorted (N,) linear ids ``flat``, (N,) class ids)
+    at ``bev/dataset``: each column's top voxel in its :func:`voxel_colors` colour, shaded by height."""
+    _, ny, nz = grid.dims
+    tops = column_tops(flat, grid.dims)
+    column, z = np.divmod(np.asarray(flat)[tops], nz)
+    xs, ys = np.divmod(column, ny)
+    rgb = tables.colors(np.asarray(class_ids)[tops], z, by_height=tables.mostly_plain(class_ids))
+    log_bev(rec, "dataset", birds_eye_columns(grid.dims, xs, ys, z, rgb, scale=1))
 
 
 def log_scan_points(
@@ -565,18 +655,6 @@ def log_prediction(
         vs = voxel_set(mask, None, grid)
         rec.log(f"{PRED}/errors/{name}", rr.Points3D(vs.centers, radii=radius * 0.8, colors=[color]))
     return shown.centers, rgb
-
-
-def bev_colors(
-    classes: NDArray[np.integer], occupied: NDArray[np.bool_], label_map: LabelMap
-) -> NDArray[np.uint8]:
-    """(X, Y, 3) RGB of each column's highest occupied voxel, as :func:`grid_colors` colours it
-    (the bird's-eye view needs only those: a tenth of the work of colouring the whole grid)."""
-    cls = np.asarray(classes)
-    top = top_voxels(occupied)
-    top_classes = np.take_along_axis(cls, top[:, :, None], axis=2)[:, :, 0]
-    by_height = mostly_plain(cls, label_map)
-    return voxel_colors(top_classes, top, cls.shape[2], label_map, by_height=by_height)
 
 
 def log_bev(rec: rr.RecordingStream, name: str, image: NDArray[np.uint8]) -> None:
@@ -796,8 +874,9 @@ class RerunRecorder:
         voxel_style: ``points`` (default) or ``cubes``.
         masks: how invalid/occluded voxels are drawn: ``coarse`` (default: surface at half
             resolution), ``surface``, ``all``, ``off``. Their counts in ``metrics/`` are always exact.
-        jpeg_quality: re-encode images as JPEG of this quality (1..100, smaller files);
-            None passes the PNG/JPEG bytes through unchanged.
+        jpeg_quality: None (default) logs the images' PNG/JPEG bytes as they are (no decoding, no
+            re-encoding: the cheap path while converting); 1..100 re-encodes them as JPEG of this
+            quality (smaller files, ~0.02-0.09 s per frame).
         project: also project voxels / points into camera images.
         spawn: stream to a newly spawned native viewer as well.
         serve: host a web viewer and a gRPC server for it on ``bind`` (see :attr:`web_url`).
@@ -820,7 +899,7 @@ class RerunRecorder:
         grid: VoxelGridSpec = SEMANTIC_KITTI_GRID,
         voxel_style: str = "points",
         masks: str = "coarse",
-        jpeg_quality: int | None = 85,
+        jpeg_quality: int | None = None,
         project: bool = True,
         spawn: bool = False,
         serve: bool = False,
@@ -862,6 +941,7 @@ class RerunRecorder:
         """Why the live view was lost (the first error of its sinks), or None."""
         self._state = _RecorderState()
         self._lut = label_map.completion_lut()
+        self._tables = VoxelTables.of(label_map, grid)
         self._closed = False
         self._finished = False
         self._tmp: Path | None = None
@@ -1006,28 +1086,30 @@ class RerunRecorder:
         labels = np.asarray(voxel_labels)
         if labels.shape != self.grid.dims:
             raise FormatError(f"voxel labels shape {labels.shape}, expected {self.grid.dims}")
+        # Only the occupied voxels are looked at (a few % of the grid): raw 0 is empty and the
+        # completion rule maps every other raw id to a non-zero class.
         if labels_are_classes:
-            classes = labels.astype(np.uint8, copy=False)
+            classes = labels.astype(np.uint8, copy=False).reshape(-1)
+            flat = np.flatnonzero(classes != EMPTY_LABEL)
+            class_ids = classes[flat].astype(np.uint16)
         else:
-            classes = np.take(self._lut, labels.astype(np.uint16, copy=False))
+            raw = labels.astype(np.uint16, copy=False).reshape(-1)
+            flat = np.flatnonzero(raw != 0)
+            class_ids = self._lut[raw[flat]].astype(np.uint16)
         self._world(True)
         self._frame(frame_index, time_s, T_world_lidar)
-        stats, centers, class_ids = log_voxel_grid(
+        stats, centers, class_ids = log_occupied_voxels(
             self.rec,
-            classes,
+            flat,
+            class_ids,
             invalid,
             occluded,
-            self.label_map,
+            self._tables,
             grid=self.grid,
             style=self.voxel_style,
             masks=self.masks,
         )
-        occupied = classes != EMPTY_LABEL
-        log_bev(
-            self.rec,
-            "dataset",
-            birds_eye(occupied, bev_colors(classes, occupied, self.label_map), scale=1),
-        )
+        log_dataset_bev(self.rec, flat, class_ids, self._tables, self.grid)
         values = stats.as_dict()
         if image is not None and calib is not None:
             cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)

@@ -31,7 +31,7 @@ def _record_voxels(path: Path, n: int = 3, **kwargs: object) -> list:
 
 def test_voxel_frames_read_back(tmp_path: Path) -> None:
     path = tmp_path / "v.rrd"
-    truths = _record_voxels(path)
+    truths = _record_voxels(path, jpeg_quality=85)
     c = read_rrd(path)
     assert c.timelines == {"frame", "time"}
     assert c.blueprints == 1
@@ -75,12 +75,13 @@ def test_voxel_frames_read_back(tmp_path: Path) -> None:
 
 def test_masks_all_and_cubes_and_png_passthrough(tmp_path: Path) -> None:
     path = tmp_path / "c.rrd"
-    truths = _record_voxels(path, n=1, masks="all", voxel_style="cubes", jpeg_quality=None)
+    truths = _record_voxels(path, n=1, masks="all", voxel_style="cubes")  # images: bytes as given
     c = read_rrd(path)
     t = truths[0]
     assert len(c.column(f"{VOX}/invalid", 0, "VoxelGridMap:voxel_indices")) == int(t.invalid.sum())
     assert len(c.column(f"{VOX}/semantic", 0, "VoxelGridMap:voxel_indices")) == int(np.count_nonzero(t.raw))
     assert c.column("/world/ego/cam/image", 0, "EncodedImage:media_type") == ["image/png"]
+    assert bytes(c.column("/world/ego/cam/image", 0, "EncodedImage:blob")[0]) == png(0)
 
 
 def test_masks_full_resolution_surface(tmp_path: Path) -> None:

@@ -10,15 +10,18 @@ import pytest
 
 from occ_ingest.grid import SEMANTIC_KITTI_GRID
 from occ_ingest.kernel.labelmap import load_label_map
-from occ_ingest.view.colormaps import anomaly_color, grid_colors
+from occ_ingest.view.colormaps import anomaly_color, class_height_table, grid_colors, height_colors
 from occ_ingest.view.render import (
     BACKGROUND,
     EDGE_SHADE,
     FACE_SHADE,
     RenderCamera,
     birds_eye,
+    birds_eye_columns,
     chase_camera,
+    column_tops,
     render_voxels,
+    top_voxels,
 )
 from tests.view.conftest import build_vaa_stu
 from tests.view.test_prediction_view import write_predictions
@@ -86,6 +89,35 @@ def test_birds_eye_orientation() -> None:
     assert tuple(bev[0, 0]) == (200, 100, 50)
     assert tuple(bev[511, 511]) == (103, 52, 26)  # shade 0.5 + 0.5 / 32
     assert (bev[10:500, 10:500] == BACKGROUND).all()
+
+
+def test_column_tops_from_the_occupied_voxels_alone() -> None:
+    # The recorder's bird's-eye view reads only the occupied voxels: the same image as the grid's.
+    dims = (8, 6, 5)
+    occupied = np.random.default_rng(0).random(dims) > 0.8
+    colors = np.random.default_rng(1).integers(0, 255, (*dims, 3), dtype=np.uint8)
+    flat = np.flatnonzero(occupied)
+    tops = column_tops(flat, dims)
+    column, z = np.divmod(flat[tops], dims[2])
+    xs, ys = np.divmod(column, dims[1])
+    assert (z == top_voxels(occupied)[xs, ys]).all()
+    assert len(tops) == int(occupied.any(axis=2).sum())
+    sparse = birds_eye_columns(dims, xs, ys, z, colors[xs, ys, z], scale=3)
+    assert (sparse == birds_eye(occupied, colors, scale=3)).all()
+    assert column_tops(np.zeros(0, np.int64), dims).size == 0
+
+
+def test_class_height_table() -> None:
+    table = class_height_table(LM, 32)
+    assert table.shape == (256, 32, 3)
+    assert (table[255] == height_colors(np.arange(32), 32)).all()  # ignored: by height
+    anomaly = LM.anomaly_classes[0]
+    assert (table[anomaly] == anomaly_color(LM)).all()  # a class of its own: one colour
+    classes = np.zeros((4, 4, 32), np.uint8)
+    classes[1, 2, :] = 255
+    classes[3, 3, 5] = anomaly
+    z = np.arange(32)
+    assert (grid_colors(classes, LM)[classes != 0] == table[classes, z][classes != 0]).all()
 
 
 def test_render_command_panels_and_video(tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]

@@ -9,6 +9,7 @@ from occ_ingest.errors import CalibrationError, FormatError
 from occ_ingest.grid import SEMANTIC_KITTI_GRID
 from occ_ingest.view.geometry import (
     block_any,
+    flat_voxel_centers,
     lidar_poses_from_kitti,
     mask_surface,
     project_points,
@@ -70,6 +71,25 @@ def test_block_any() -> None:
     assert np.argwhere(out).tolist() == [[1, 0, 0]]
     with pytest.raises(FormatError, match="does not divide"):
         block_any(np.zeros((3, 4, 4), bool), 2)
+
+
+@pytest.mark.parametrize("factor", [1, 2, 3])
+def test_block_any_matches_every_block(factor: int) -> None:
+    mask = np.random.default_rng(factor).random((6, 12, 18)) > 0.97
+    blocks = mask.reshape(6 // factor, factor, 12 // factor, factor, 18 // factor, factor)
+    out = block_any(mask, factor)
+    assert (out == blocks.any(axis=(1, 3, 5))).all()
+    assert out is not mask
+
+
+def test_flat_voxel_centers_are_the_grids() -> None:
+    grid = SEMANTIC_KITTI_GRID
+    flat = np.array([0, 31, 32, 8191, 2_097_151, 1_234_567])
+    index = np.stack(np.unravel_index(flat, grid.dims), axis=1)
+    centers = flat_voxel_centers(flat, grid)
+    assert centers.dtype == np.float32 and centers.shape == (6, 3)
+    assert (centers == grid.voxel_centers(index).astype(np.float32)).all()  # the same bits
+    assert flat_voxel_centers(np.zeros(0, np.int64), grid).shape == (0, 3)
 
 
 def test_voxel_set_centres_and_values() -> None:
