@@ -1,12 +1,15 @@
 """Benchmark of live Rerun logging: ``voxelize`` on the simulated drive with no Rerun, with
-``--rerun FILE.rrd`` and with ``--rerun serve`` (target: live logging adds <= 15 %).
+``--rerun FILE.rrd`` and with ``--rerun serve`` (target: live logging adds <= 15 %), at two
+aggregation windows: the release config (the defaults, 70 future scans, stride 5) and a short one
+(8 future scans, stride 2: cheap frames, the worst case for the ratio).
 
 Each variant runs as the CLI in a subprocess, interleaved (A B C A B C ...) so that the machine's
 load hits them alike; reported: the median wall time until the conversion is done (for serve: until
 it prints "done; still serving", then it is stopped), the median CPU seconds (user + sys of the
-command and its children, the rerun server included) and the ratios to the run without Rerun.
+command and its children, the rerun server included), the ratios to the run without Rerun, the
+load average before and after, and the fixed cost of importing the recorder (rerun-sdk).
 
-Run: PYTHONPATH=$PWD python bench/bench_live.py [--scans 30] [--repeats 3]
+Run: PYTHONPATH=$PWD python bench/bench_live.py [--scans 120] [--repeats 2] [--window release]
 """
 
 from __future__ import annotations
@@ -38,10 +41,16 @@ def _children_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+WINDOWS = {
+    "release": [],  # the defaults of voxelize / stu: --future 70 --stride 5
+    "short": ["--future", "8", "--stride", "2"],
+}
+
+
 def run(drive: Path, out: Path, extra: list[str]) -> tuple[float, float]:
     """(wall seconds until done, CPU seconds) of one ``voxelize`` run."""
     cmd = [sys.executable, "-m", "occ_ingest", "voxelize", str(drive), "--seq", "1", "--out", str(out)]
-    cmd += ["--future", "8", "--stride", "2", "--jobs", "1", "--force", *extra]
+    cmd += ["--jobs", "1", "--force", *extra]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cpu0 = _children_cpu()
     started = time.perf_counter()
@@ -59,10 +68,21 @@ def run(drive: Path, out: Path, extra: list[str]) -> tuple[float, float]:
     return wall, _children_cpu() - cpu0
 
 
+def import_cost() -> float:
+    """CPU seconds of importing the recorder (rerun-sdk) in a fresh process, paid once per run."""
+    code = (
+        "import time; t = time.process_time(); import occ_ingest.view.viewer; print(time.process_time() - t)"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    return float(done.stdout.strip())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scans", type=int, default=30)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--scans", type=int, default=120)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--window", choices=[*WINDOWS, "both"], default="both")
     args = parser.parse_args()
     from occ_ingest.simulation import SimulationConfig, simulate_sequence
 
@@ -81,26 +101,34 @@ def main() -> None:
                 str(_free_port()),
             ],
         }
-        walls: dict[str, list[float]] = {k: [] for k in variants}
-        cpus: dict[str, list[float]] = {k: [] for k in variants}
-        for _ in range(args.repeats):
-            for name, extra in variants.items():
-                wall, cpu = run(root / "drive", root / f"out_{len(walls[name])}", extra())
-                walls[name].append(wall)
-                cpus[name].append(cpu)
-        base_wall = statistics.median(walls["no rerun"])
-        base_cpu = statistics.median(cpus["no rerun"])
-        print(
-            f"voxelize, simulated drive: {args.scans} scans -> {args.scans // 2} frames, "
-            f"{args.repeats} runs each"
-        )
-        print(f"load average: {os.getloadavg()[0]:.2f} (1 min)")
-        for name in variants:
-            wall, cpu = statistics.median(walls[name]), statistics.median(cpus[name])
+        imports = [import_cost() for _ in range(3)]
+        print(f"importing the recorder (rerun-sdk), once per run: {statistics.median(imports):.2f} CPU s")
+        windows = list(WINDOWS) if args.window == "both" else [args.window]
+        for window in windows:
+            load_before = os.getloadavg()[0]
+            walls: dict[str, list[float]] = {k: [] for k in variants}
+            cpus: dict[str, list[float]] = {k: [] for k in variants}
+            for _ in range(args.repeats):
+                for name, extra in variants.items():
+                    out = root / f"out_{len(walls[name])}"
+                    wall, cpu = run(root / "drive", out, [*WINDOWS[window], *extra()])
+                    walls[name].append(wall)
+                    cpus[name].append(cpu)
+            frames = len(list((out / "1" / "voxels").glob("*.label")))
+            base_wall = statistics.median(walls["no rerun"])
+            base_cpu = statistics.median(cpus["no rerun"])
             print(
-                f"{name:18s} wall {wall:7.2f} s ({wall / base_wall:5.2f} x)   "
-                f"CPU {cpu:7.2f} s ({cpu / base_cpu:5.2f} x)"
+                f"voxelize {' '.join(WINDOWS[window]) or '(defaults: --future 70 --stride 5)'}, "
+                f"simulated drive: {args.scans} scans -> {frames} frames, {args.repeats} runs each, "
+                f"load average (1 min) {load_before:.2f} before, {os.getloadavg()[0]:.2f} after"
             )
+            for name in variants:
+                wall, cpu = statistics.median(walls[name]), statistics.median(cpus[name])
+                print(
+                    f"  {name:18s} wall {wall:7.2f} s ({wall / base_wall:5.2f} x)   "
+                    f"CPU {cpu:7.2f} s ({cpu / base_cpu:5.2f} x, "
+                    f"{(cpu - base_cpu) / frames:+.3f} s per frame, import included)"
+                )
 
 
 if __name__ == "__main__":

@@ -243,17 +243,25 @@ def augment_dataset(
     *,
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    rerun: str | Path | RerunTargets | None = None,
 ) -> list[dict[str, Any]]:
     """``occ-ingest augment``: insert painted objects into a VAA-STU dataset, writing a new one at
     ``out``. ``rows``: the objects (``AugmentRow``: seq, frame, edited image, mask, depth maps) or a
-    ``--batch`` CSV/JSON file; ``config`` default: the command's. Returns the inserted objects'
-    records (as the manifest holds them)."""
+    ``--batch`` CSV/JSON file; ``config`` default: the command's; ``rerun``: also log each frame to
+    this ``.rrd`` or viewer URL (or parsed targets). Returns the inserted objects' records (as the
+    manifest holds them)."""
     from occ_ingest.augment.config import AugmentConfig
     from occ_ingest.augment.run import run_augment
 
     batch: Sequence[AugmentRow] | Path = Path(rows) if isinstance(rows, str | Path) else rows
     return run_augment(
-        Path(dataset), Path(out), batch, config or AugmentConfig(), force=force, progress=progress
+        Path(dataset),
+        Path(out),
+        batch,
+        config or AugmentConfig(),
+        force=force,
+        progress=progress,
+        rerun=_targets(rerun),
     )
 
 

@@ -40,6 +40,10 @@ class FrameEdit:
     image_dst: Path
     targets: dict[str, NDArray[Any]]
     objects: list[dict[str, Any]]
+    inserted: list[NDArray[np.int64]]
+    """(N, 3) voxel indices of each inserted object, in the order of ``objects``."""
+    camera: str
+    """The calib.txt projection of the frame's image (P2 or P0)."""
 
 
 def class_id(label_map: Any, name: str) -> int:
@@ -66,10 +70,10 @@ def insert_object(
     labels: NDArray[Any],
     occupied_bin: NDArray[np.bool_] | None,
     value: int,
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], NDArray[np.int64]]:
     """Phases 2 and 3 for one row on ``labels`` (raw ids of ``.label``, or the classes of a 1_1
     target) and ``occupied_bin`` in place: the object's voxels get ``value``, the voxels on the
-    camera rays before them 0. Returns the row's record."""
+    camera rays before them 0. Returns the row's record and the object's (N, 3) voxel indices."""
     from occ_ingest.augment import placement as aug
     from occ_ingest.grid import SEMANTIC_KITTI_GRID as grid
 
@@ -111,7 +115,7 @@ def insert_object(
         occupied_bin[tuple(free.T)] = False
         occupied_bin[tuple(anomaly.T)] = True
     centroid = grid.voxel_centers(anomaly).mean(axis=0)
-    return {
+    record = {
         "seq": row.seq,
         "frame": row.frame,
         "class": config.class_name if row.class_name is None else row.class_name,
@@ -140,6 +144,7 @@ def insert_object(
         },
         "lifting": _lifting_record(placed),
     }
+    return record, np.asarray(anomaly, dtype=np.int64)
 
 
 def visibility_and_target(
@@ -228,25 +233,25 @@ def augment_frame(
         values = read_target(target_path, grid.dims)
         bin0 = None
     occupied_bin = None if bin0 is None else bin0.copy()
-    objects = []
+    objects, inserted = [], []
     for row in rows:
         raw_id = class_id(label_map, row.class_name or config.class_name)
         if not voxel_mode and lut[raw_id] in (0, IGNORE_LABEL):
             raise ConfigError(f"class raw id {raw_id} is empty or ignored in label map {label_map.name}")
-        objects.append(
-            insert_object(
-                row,
-                config,
-                image_size=size,
-                scan=scan,
-                K=K,
-                T_cam_lidar=T_cam_lidar,
-                labels=values,
-                occupied_bin=occupied_bin,
-                value=raw_id if voxel_mode else int(lut[raw_id]),
-            )
+        record, voxels_of_object = insert_object(
+            row,
+            config,
+            image_size=size,
+            scan=scan,
+            K=K,
+            T_cam_lidar=T_cam_lidar,
+            labels=values,
+            occupied_bin=occupied_bin,
+            value=raw_id if voxel_mode else int(lut[raw_id]),
         )
-        objects[-1]["raw_id"] = raw_id
+        record["raw_id"] = raw_id
+        objects.append(record)
+        inserted.append(voxels_of_object)
     invalid: NDArray[np.bool_] | None = None
     occluded: NDArray[np.bool_] | None = None
     labels: NDArray[np.uint16] | None = None
@@ -276,7 +281,20 @@ def augment_frame(
         image_dst=image,
         targets=targets,
         objects=objects,
+        inserted=inserted,
+        camera=key,
     )
+
+
+def placement_note(lifting: dict[str, Any]) -> str:
+    """How an object was placed, in a few words, from its manifest record's ``lifting``:
+    ``ground-anchored (scale 1.012)``, ``depth-fit scale (<reason>)`` or ``per-pixel lifting``."""
+    placement = lifting.get("placement")
+    if not isinstance(placement, dict):
+        return "per-pixel lifting"
+    if placement["path"] == "ground":
+        return f"ground-anchored (scale {placement['scale']:.3f})"
+    return f"depth-fit scale ({placement['reason']})"
 
 
 def _lifting_record(placed: Any) -> dict[str, Any]:

@@ -4,19 +4,24 @@ manifest when everything succeeded."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from occ_ingest.augment.config import AugmentConfig, AugmentRow, read_rows
-from occ_ingest.augment.dataset import sequence_paths
+from occ_ingest.augment.dataset import manifest_config, sequence_paths
 from occ_ingest.augment.frame import FrameEdit, augment_frame
 from occ_ingest.errors import ConfigError, InputError
 from occ_ingest.io.locking import output_lock
 from occ_ingest.io.outputs import check_folder_output
+
+if TYPE_CHECKING:
+    from occ_ingest.view.live import RerunTargets
+    from occ_ingest.view.viewer import RerunRecorder
 
 
 def check_out(dataset: Path, out: Path, force: bool) -> None:
@@ -47,9 +52,27 @@ def mirror_files(src: Path, dst: Path, copy: bool) -> None:
             shutil.copy2(source, target / name)
 
 
-def write_frame(root: Path, dataset: Path, edit: FrameEdit) -> None:
+def output_image(dataset: Path, edit: FrameEdit) -> bytes:
+    """The bytes of the frame's new image file: the edited image, re-encoded only when its format
+    is not the one of the file it replaces (PNG or JPEG)."""
+    from occ_ingest.io import imagecodec
+
+    data = edit.image_src.read_bytes()
+    if imagecodec.media_type(data) != ("image/png" if edit.image_dst.suffix == ".png" else "image/jpeg"):
+        image = imagecodec.decode(data)
+        data = (
+            imagecodec.encode_png(image)
+            if edit.image_dst.suffix == ".png"
+            else imagecodec.encode_jpeg(image, 95)
+        )
+    return data
+
+
+def write_frame(root: Path, dataset: Path, edit: FrameEdit, image: bytes) -> None:
+    """The new files of one edited frame under the staging folder ``root``; ``image``: its
+    :func:`output_image`."""
     from occ_ingest.formats import voxels
-    from occ_ingest.io import atomic, imagecodec
+    from occ_ingest.io import atomic
 
     stem = root / edit.paths.rel_seq / "voxels" / f"{edit.frame:06d}"
     for suffix, bits in (
@@ -63,15 +86,60 @@ def write_frame(root: Path, dataset: Path, edit: FrameEdit) -> None:
         voxels.write_voxel_labels(stem.with_suffix(".label"), edit.labels)
     for name, array in edit.targets.items():
         atomic.save_npy(root / edit.paths.rel_labels / f"{edit.frame:06d}_{name}.npy", array)
-    data = edit.image_src.read_bytes()
-    if imagecodec.media_type(data) != ("image/png" if edit.image_dst.suffix == ".png" else "image/jpeg"):
-        image = imagecodec.decode(data)
-        data = (
-            imagecodec.encode_png(image)
-            if edit.image_dst.suffix == ".png"
-            else imagecodec.encode_jpeg(image, 95)
-        )
-    atomic.write_bytes(root / edit.image_dst.relative_to(dataset), data)
+    atomic.write_bytes(root / edit.image_dst.relative_to(dataset), image)
+
+
+def log_edit(recorder: RerunRecorder, edit: FrameEdit, image: bytes) -> None:
+    """Log one augmented frame: its voxels (the edited grid, its masks, bird's-eye view), the image
+    with the pasted object and, per inserted object, its voxels and a box captioned with how it
+    was placed (:func:`~occ_ingest.augment.frame.placement_note`)."""
+    from occ_ingest.augment.frame import placement_note
+    from occ_ingest.calib.kitti import read_calib
+
+    calib = read_calib(edit.paths.seq_dir / "calib.txt")
+    voxel_mode = edit.labels is not None
+    recorder.log_voxel_frame(
+        edit.frame,
+        edit.labels if edit.labels is not None else edit.targets["1_1"],
+        edit.invalid,
+        edit.occluded,
+        None,
+        image=image,
+        calib=calib,
+        labels_are_classes=not voxel_mode,
+        camera=edit.camera,
+    )
+    recorder.log_inserted(
+        edit.frame,
+        [
+            (voxels, f"{record['class']} ({record['voxels']} voxels): {placement_note(record['lifting'])}")
+            for voxels, record in zip(edit.inserted, edit.objects, strict=True)
+        ],
+    )
+
+
+def open_recorder(
+    dataset: Path, out: Path, rerun: RerunTargets, label_map: str, force: bool
+) -> RerunRecorder:
+    """A recorder logging to ``rerun`` (``--rerun``) with the dataset's ``label_map`` (a name or
+    file); an ``.rrd`` inside OUT is refused (OUT is replaced as a whole)."""
+    from occ_ingest.kernel.labelmap import load_label_map
+    from occ_ingest.view.viewer import CAM, RerunRecorder
+
+    if rerun.path is not None:
+        target = Path(rerun.path).resolve()
+        if out.resolve() in target.parents:
+            raise ConfigError(
+                f"--rerun {rerun.path}: inside the output dataset {out}; choose a path outside it"
+            )
+    return RerunRecorder.for_targets(
+        rerun,
+        load_label_map(label_map),
+        force=force,
+        description=f"# occ-ingest augment\n\n- input: `{dataset}`\n- output: `{out}`\n",
+        app_id="occ_ingest_augment",
+        cameras=(CAM,),
+    )
 
 
 def run_augment(
@@ -82,17 +150,19 @@ def run_augment(
     *,
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    rerun: RerunTargets | None = None,
+    recorder: RerunRecorder | None = None,
 ) -> list[dict[str, Any]]:
     """Augment ``dataset`` into ``out``; returns the records of the inserted objects (as in the
     manifest). ``rows`` are the objects to insert, or a ``--batch`` file (:func:`read_rows`);
-    ``progress(done, total)`` is called after each frame.
+    ``progress(done, total)`` is called after each frame. Each frame is logged as it is computed
+    to the ``rerun`` targets (``occ_ingest.view.live.parse_targets``; the recording is closed
+    after OUT is in place) or to a ``recorder`` of the caller's (:func:`log_edit`).
 
     Everything is computed before anything is written; the output is built in a temporary folder
     beside ``out`` and renamed into place, under ``out``'s lock, so a failure leaves nothing behind
     and two runs never write one output. Raises OccIngestError subclasses for bad input.
     """
-    from occ_ingest.io.manifest import file_sha256, write_manifest
-
     dataset, out = Path(dataset), Path(out)
     if isinstance(rows, Path):
         rows = read_rows(rows)
@@ -104,9 +174,34 @@ def run_augment(
     groups: dict[tuple[str, int], list[AugmentRow]] = {}
     for row in rows:
         groups.setdefault((row.seq, row.frame), []).append(row)
-    edits = []
+    with contextlib.ExitStack() as stack:
+        if recorder is None and rerun is not None:
+            first = sequence_paths(dataset, min(groups)[0])
+            label_map = config.label_map or manifest_config(first.seq_dir).get("label_map") or "occood"
+            recorder = stack.enter_context(open_recorder(dataset, out, rerun, label_map, force))
+        objects = _augment(dataset, out, rows, groups, config, force, progress, recorder)
+    return objects
+
+
+def _augment(
+    dataset: Path,
+    out: Path,
+    rows: Sequence[AugmentRow],
+    groups: dict[tuple[str, int], list[AugmentRow]],
+    config: AugmentConfig,
+    force: bool,
+    progress: Callable[[int, int], None] | None,
+    recorder: RerunRecorder | None,
+) -> list[dict[str, Any]]:
+    from occ_ingest.io.manifest import file_sha256, write_manifest
+
+    edits, images = [], []
     for done, ((seq, frame), group) in enumerate(sorted(groups.items())):
-        edits.append(augment_frame(sequence_paths(dataset, seq), frame, group, config))
+        edit = augment_frame(sequence_paths(dataset, seq), frame, group, config)
+        edits.append(edit)
+        images.append(output_image(dataset, edit))
+        if recorder is not None:
+            log_edit(recorder, edit, images[-1])
         if progress is not None:
             progress(done + 1, len(groups))
     objects = [record for edit in edits for record in edit.objects]
@@ -119,8 +214,8 @@ def run_augment(
                 mirror_files(paths.seq_dir, tmp / paths.rel_seq, config.copy)
                 if paths.labels_dir.is_dir():
                     mirror_files(paths.labels_dir, tmp / paths.rel_labels, config.copy)
-            for edit in edits:
-                write_frame(tmp, dataset, edit)
+            for edit, image in zip(edits, images, strict=True):
+                write_frame(tmp, dataset, edit, image)
             inputs = {
                 "dataset": str(dataset),
                 "files": {

@@ -13,7 +13,16 @@ from typing import Annotated
 import typer
 
 from occ_ingest.augment.config import DEFAULT_SAMPLES, DEFAULT_STEP_SCALE, AugmentConfig, AugmentRow
+from occ_ingest.augment.frame import placement_note
 from occ_ingest.augment.run import run_augment
+from occ_ingest.commands.rerun_options import (
+    BindOption,
+    GrpcPortOption,
+    RerunOption,
+    WebPortOption,
+    live_session,
+    rerun_targets,
+)
 from occ_ingest.errors import ConfigError
 
 
@@ -98,6 +107,10 @@ def augment(
         bool, typer.Option("--copy", help="Copy unchanged files instead of hard-linking them.")
     ] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing OUT.")] = False,
+    rerun: RerunOption = None,
+    bind: BindOption = "127.0.0.1",
+    web_port: WebPortOption = 9090,
+    grpc_port: GrpcPortOption = 9876,
 ) -> int:
     """Insert an object painted into a frame's camera image into its voxel grid, as a new dataset.
 
@@ -110,12 +123,16 @@ def augment(
     voxels on the camera rays before it are set free. .invalid/.occluded and
     labels/<seq>/*_1_{1,2,8}.npy are recomputed. OUT gets the augmented sequences (unchanged files
     hard-linked), the edited image in place of the original and a manifest listing every inserted
-    object and how it was placed.
+    object and how it was placed. With --rerun each augmented frame is logged as it is computed
+    (the edited voxels, the image with the pasted object, each object's voxels in a box captioned
+    with how it was placed).
 
     Examples:
       occ-ingest augment vaa --seq 1 --frame 5 --image edited.png --mask mask.png \\
           --depth depth.npy --depth-edited depth_edited.npy --out vaa-aug
       occ-ingest augment vaa --batch rows.csv --lifting per-pixel --out vaa-aug
+      occ-ingest augment vaa --batch rows.csv --out vaa-aug \\
+          --rerun serve --rerun vaa-aug.rrd
     """
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn
@@ -146,43 +163,36 @@ def augment(
         if missing:
             raise ConfigError(f"missing {', '.join(missing)} (or give --batch FILE)")
         rows = [AugmentRow(str(seq), int(frame), image, mask, depth, depth_edited)]  # type: ignore[arg-type]
-    with Progress(
-        TextColumn("augmenting"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} frames"),
-        console=Console(stderr=True),
-        transient=True,
-    ) as bar:
-        task = bar.add_task("augment", total=None)
-        objects = run_augment(
-            dataset,
-            out,
-            rows,
-            config,
-            force=force,
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
-        )
-    console = Console()
-    for record in objects:
-        fit = record["depth_fit"]
-        console.print(
-            f"seq {record['seq']} frame {record['frame']:06d}: "
-            f"{record['voxels']} voxels of {record['class']} at {record['centroid_lidar_m']} m, "
-            f"fit {fit['method']} on {fit['points_used']} points (AbsRel {fit['abs_rel']:.3f})"
-            + _placement_note(record["lifting"]),
-            highlight=False,
-        )
-    console.print(f"wrote {out}")
+    with live_session(rerun_targets(rerun, bind, web_port, grpc_port), force=force) as targets:
+        with Progress(
+            TextColumn("augmenting"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} frames"),
+            console=Console(stderr=True),
+            transient=True,
+        ) as bar:
+            task = bar.add_task("augment", total=None)
+            objects = run_augment(
+                dataset,
+                out,
+                rows,
+                config,
+                force=force,
+                progress=lambda done, total: bar.update(task, completed=done, total=total),
+                rerun=targets,
+            )
+        console = Console()
+        for record in objects:
+            fit = record["depth_fit"]
+            console.print(
+                f"seq {record['seq']} frame {record['frame']:06d}: "
+                f"{record['voxels']} voxels of {record['class']} at {record['centroid_lidar_m']} m, "
+                f"fit {fit['method']} on {fit['points_used']} points (AbsRel {fit['abs_rel']:.3f})"
+                + f", {placement_note(record['lifting'])}",
+                highlight=False,
+            )
+        console.print(f"wrote {out}")
     return 0
-
-
-def _placement_note(lifting: dict[str, object]) -> str:
-    placement = lifting.get("placement")
-    if not isinstance(placement, dict):
-        return ", per-pixel lifting"
-    if placement["path"] == "ground":
-        return f", ground-anchored (scale {placement['scale']:.3f})"
-    return f", depth-fit scale ({placement['reason']})"
 
 
 def register(app: typer.Typer) -> None:

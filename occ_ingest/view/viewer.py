@@ -14,6 +14,8 @@ Entity tree (``T_a_b`` maps frame b into frame a, metres):
 - ``world/ego/cam`` (and ``world/ego/cam_right``): static Transform3D (camera from LiDAR) and
   Pinhole; ``.../image`` the encoded image, ``.../projected`` voxels or points projected into it
   (Points2D with class ids), ``.../depth`` a DepthImage.
+- ``world/ego/inserted`` (augment): a labelled box around each inserted object (how it was placed),
+  ``.../voxels`` its voxels; ``world/ego/cam/inserted`` them projected into the image.
 - ``metrics/<name>``: per-frame Scalars (occupied, anomaly, invalid, occluded, points).
 
 Timelines: ``frame`` (sequence: the frame number of the file names) and ``time`` (seconds from
@@ -88,6 +90,7 @@ CAM = "world/ego/cam"
 CAM_RIGHT = "world/ego/cam_right"
 PRED = "world/ego/pred"
 BOXES = "world/ego/boxes"
+INSERTED = "world/ego/inserted"
 BEV = "bev"
 LEGEND = "legend"
 LOOK_TARGET = "world/ego/look_target"
@@ -104,6 +107,7 @@ OCCLUDED_COLOR = (60, 140, 170)
 ANOMALY_BOX_COLOR = (255, 40, 40)
 FALSE_POSITIVE_COLOR = (255, 170, 0)
 FALSE_NEGATIVE_COLOR = (170, 0, 255)
+INSERTED_COLOR = (255, 140, 0)
 UNIX_EPOCH_THRESHOLD_S = 1e8
 """times.txt values above this (1973) are taken as Unix timestamps, below as durations."""
 
@@ -1068,6 +1072,7 @@ class RerunRecorder:
         *,
         time_s: float | None = None,
         labels_are_classes: bool = False,
+        camera: str = "P0",
     ) -> VoxelStats:
         """Log one voxel frame (and its front image, projected voxels and statistics).
 
@@ -1079,9 +1084,10 @@ class RerunRecorder:
             invalid: (X, Y, Z) bool mask of the invalid voxels, or None.
             occluded: (X, Y, Z) bool mask of the occluded voxels, or None.
             T_world_lidar: (4, 4) LiDAR pose of this frame in the world (LiDAR frame of scan 0), or None.
-            image: encoded PNG/JPEG of the camera whose projection is ``calib.P0``.
-            calib: KITTI calib (P0 and Tr = LiDAR -> camera 0); needed to place the image.
+            image: encoded PNG/JPEG of the camera whose projection is ``calib``'s ``camera``.
+            calib: KITTI calib (the projection and Tr = LiDAR -> camera 0); needed to place the image.
             time_s: time of the frame in seconds (times.txt).
+            camera: the projection of the image in ``calib`` (``P0``; ``P2`` for KITTI's image_2).
         """
         labels = np.asarray(voxel_labels)
         if labels.shape != self.grid.dims:
@@ -1112,7 +1118,10 @@ class RerunRecorder:
         log_dataset_bev(self.rec, flat, class_ids, self._tables, self.grid)
         values = stats.as_dict()
         if image is not None and calib is not None:
-            cam = self._camera(CAM, image, calib.P0, calib.T_cam_lidar)
+            P = calib.projections.get(camera)
+            if P is None:
+                raise FormatError(f"calib has no {camera} for the image of frame {frame_index}")
+            cam = self._camera(CAM, image, P, calib.T_cam_lidar)
             if self.project:
                 values["projected"] = self._project(cam, centers, class_ids, cell_px=4)
         self._scalars(values)
@@ -1179,6 +1188,35 @@ class RerunRecorder:
         self.rec.log(f"{CAM}/boxes", rr.LineStrips2D(strips, colors=colors, draw_order=20.0))
         self.rec.log(f"{CAM}/box_names", rr.Points2D(anchors, labels=names, radii=0.5, draw_order=21.0))
         return len(names)
+
+    def log_inserted(self, frame_index: int, objects: Sequence[tuple[NDArray[np.integer], str]]) -> None:
+        """Log a frame's inserted objects (after its :meth:`log_voxel_frame`): each object's (N, 3)
+        voxel indices and a caption (how it was placed). ``world/ego/inserted/voxels``: their voxels
+        (Points3D); ``world/ego/inserted``: a labelled box around each object; projected into the
+        main camera at ``cam/inserted``; ``metrics/inserted_voxels``."""
+        self._frame(frame_index, None, None)
+        indices = [np.asarray(voxels, dtype=np.int64).reshape(-1, 3) for voxels, _ in objects]
+        centers = [self.grid.voxel_centers(i).astype(np.float32) for i in indices]
+        every = np.concatenate(centers) if centers else np.zeros((0, 3), np.float32)
+        radius = self.grid.voxel_size * 0.5
+        self.rec.log(f"{INSERTED}/voxels", rr.Points3D(every, radii=radius, colors=[INSERTED_COLOR]))
+        shown = [(c, name) for c, (_, name) in zip(centers, objects, strict=True) if len(c)]
+        self.rec.log(
+            INSERTED,
+            rr.Boxes3D(
+                mins=[c.min(axis=0) - radius for c, _ in shown],
+                sizes=[np.ptp(c, axis=0) + 2 * radius for c, _ in shown],
+                labels=[name for _, name in shown],
+                colors=[INSERTED_COLOR],
+                radii=rr.Radius.ui_points(2.0),
+            ),
+        )
+        cam = self._state.cameras.get(CAM)
+        if cam is not None and self.project and len(every):
+            self._project(
+                cam, every, None, cell_px=2, colors=np.tile(INSERTED_COLOR, (len(every), 1)), name="inserted"
+            )
+        self._scalars({"inserted_voxels": len(every)})
 
     def log_prediction_frame(self, frame_index: int, frame: PredictionFrame, summary: ScoreSummary) -> None:
         """Log one frame's prediction (after its :meth:`log_voxel_frame`, same frame index): the

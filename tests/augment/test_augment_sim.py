@@ -189,3 +189,51 @@ def test_python_call_gives_the_cli_bytes(edited_case: EditedCase, augmented: Pat
     with pytest.raises(OutputExistsError, match="use --force"):
         oi.augment_dataset(edited_case.vaa, out, batch)
     assert not list(tmp_path.glob(".out.*"))  # no lock file or staging folder left behind
+
+
+def test_rerun_logs_each_augmented_frame_and_changes_no_output(  # type: ignore[no-untyped-def]
+    edited_case: EditedCase, augmented: Path, tmp_path: Path, run_cli
+) -> None:
+    """``augment --rerun FILE.rrd``: a complete recording (``rerun rrd verify``) with every augmented
+    frame in the curated layout (the edited voxels, the image with the pasted object, each object's
+    voxels and its captioned box), and the dataset byte for byte the one written without it."""
+    from tests.conftest import verify_rrd
+    from tests.view.conftest import read_rrd
+
+    batch = edited_case.vaa.parent / "inputs" / "rows.csv"
+    out, rrd = tmp_path / "out", tmp_path / "aug.rrd"
+    code, stdout, err = run_cli("augment", edited_case.vaa, "--batch", batch, "--out", out, "--rerun", rrd)
+    assert code == 0, err
+    assert "ground-anchored (scale" in stdout
+    with_rerun, without = _digests(out), _digests(augmented)
+    assert with_rerun.keys() == without.keys()
+    assert {k for k in with_rerun if with_rerun[k] != without[k]} == {"manifest.json"}  # its created
+    verify_rrd(rrd)
+    c = read_rrd(rrd)
+    assert c.blueprints == 1
+    for entity in (
+        "voxels/semantic",
+        "voxels/anomaly",
+        "voxels/invalid",
+        "cam/image",
+        "inserted",
+        "inserted/voxels",
+    ):
+        assert c.frames(f"/world/ego/{entity}") == list(EDITED_FRAMES), entity
+    records = json.loads((out / "manifest.json").read_text())["objects"]
+    for frame, record in zip(EDITED_FRAMES, records, strict=True):
+        image = out / "1" / "image" / "port_a_cam_0" / f"{frame:06d}.png"
+        assert bytes(c.column("/world/ego/cam/image", frame, "EncodedImage:blob")[0]) == image.read_bytes()
+        assert len(c.column("/world/ego/inserted/voxels", frame, "Points3D:positions")) == record["voxels"]
+        [caption] = c.column("/world/ego/inserted", frame, "Boxes3D:labels")
+        assert caption.startswith(f"anomaly ({record['voxels']} voxels): ground-anchored (scale")
+        assert c.column("/metrics/inserted_voxels", frame, "Scalars:scalars") == [float(record["voxels"])]
+        assert c.column("/metrics/anomaly", frame, "Scalars:scalars")[0] >= record["voxels"]
+
+    # A recording inside OUT would go with the staging folder: refused before any work.
+    inside = tmp_path / "out2"
+    code, _, err = run_cli(
+        "augment", edited_case.vaa, "--batch", batch, "--out", inside, "--rerun", inside / "a.rrd"
+    )
+    assert code == 1 and "inside the output dataset" in err and len(err.strip().splitlines()) == 1, err
+    assert not inside.exists()
