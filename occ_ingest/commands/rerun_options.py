@@ -84,9 +84,11 @@ def live_session(targets: RerunTargets | None, *, force: bool = False) -> Iterat
         for message in dict.fromkeys(str(w.message) for w in lost):
             err.print(f"warning: {message}", markup=False, highlight=False)
         if viewer is not None:
-            out.print(
-                f"done; still serving the web viewer at {viewer.url} (Ctrl-C to stop)",
-                markup=False,
-                highlight=False,
+            url = viewer.url
+            serve_until_stopped(
+                lambda: out.print(
+                    f"done; still serving the web viewer at {url} (Ctrl-C to stop)",
+                    markup=False,
+                    highlight=False,
+                )
             )
-            serve_until_stopped()

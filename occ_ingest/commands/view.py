@@ -145,8 +145,9 @@ def view(
     out = Console(soft_wrap=True)
 
     def serving(url: str) -> None:
-        out.print(f"serving the web viewer at {url} (Ctrl-C to stop)", markup=False)
-        serve_until_stopped()
+        serve_until_stopped(
+            lambda: out.print(f"serving the web viewer at {url} (Ctrl-C to stop)", markup=False)
+        )
 
     # The checks before any work and the lost-view warning of the other commands (serve: its own server).
     checked = RerunTargets(path=config.save, spawn=config.spawn, urls=config.connect, bind=config.bind)

@@ -17,7 +17,7 @@ import signal
 import socket
 import time
 import urllib.parse
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -193,14 +193,18 @@ def serving(targets: RerunTargets | None) -> Iterator[tuple[RerunTargets | None,
         stop_web_server(process)
 
 
-def serve_until_stopped() -> None:
-    """Sleep until Ctrl-C or SIGTERM (both end the wait normally; the caller stops the server)."""
+def serve_until_stopped(ready: Callable[[], None] | None = None) -> None:
+    """Sleep until Ctrl-C or SIGTERM (both end the wait normally; the caller stops the server).
+    ``ready`` (e.g. printing "still serving") is called once SIGTERM is handled, so a SIGTERM sent
+    as soon as it printed ends the wait normally too."""
 
     def stop(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, stop)
     try:
+        if ready is not None:
+            ready()
         while True:
             time.sleep(1.0)
     except KeyboardInterrupt:
