@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from occ_ingest.augment import placement as aug
+from occ_ingest.augment.frame import placement_note
 from occ_ingest.calib.kitti import read_calib
 from occ_ingest.formats import voxels
 from occ_ingest.formats.scan import read_scan
@@ -212,9 +213,8 @@ def test_rerun_logs_each_augmented_frame_and_changes_no_output(  # type: ignore[
 
     batch = edited_case.vaa.parent / "inputs" / "rows.csv"
     out, rrd = tmp_path / "out", tmp_path / "aug.rrd"
-    code, stdout, err = run_cli("augment", edited_case.vaa, "--batch", batch, "--out", out, "--rerun", rrd)
+    code, _, err = run_cli("augment", edited_case.vaa, "--batch", batch, "--out", out, "--rerun", rrd)
     assert code == 0, err
-    assert "ground-anchored (scale" in stdout
     with_rerun, without = _digests(out), _digests(augmented)
     assert with_rerun.keys() == without.keys()
     assert {k for k in with_rerun if with_rerun[k] != without[k]} == {"manifest.json"}  # its created
@@ -236,7 +236,9 @@ def test_rerun_logs_each_augmented_frame_and_changes_no_output(  # type: ignore[
         assert bytes(c.column("/world/ego/cam/image", frame, "EncodedImage:blob")[0]) == image.read_bytes()
         assert len(c.column("/world/ego/inserted/voxels", frame, "Points3D:positions")) == record["voxels"]
         [caption] = c.column("/world/ego/inserted", frame, "Boxes3D:labels")
-        assert caption.startswith(f"anomaly ({record['voxels']} voxels): ground-anchored (scale")
+        # How it was placed (ground-anchored, or the depth fit kept where the road contact agrees).
+        note = placement_note(record["lifting"])
+        assert caption == f"anomaly ({record['voxels']} voxels): {note}"
         assert c.column("/metrics/inserted_voxels", frame, "Scalars:scalars") == [float(record["voxels"])]
         assert c.column("/metrics/anomaly", frame, "Scalars:scalars")[0] >= record["voxels"]
 
