@@ -38,29 +38,38 @@ VISIBILITY_MODES = ("reference", "exact")
 _UNKNOWN, _FREE, _BLOCKED = 0, 1, 2
 
 
-@cache
-def _shell_order(nx: int, ny: int, nz: int) -> NDArray[np.int16]:
-    """(N, 3) voxel indices in the reference's order: per shell o, slab x = nx-1-o, then the side
-    slabs y = o and y = ny-1-o (x < nx-1-o), each in (x, y, z) C order."""
-    index = np.stack(np.meshgrid(*(np.arange(n, dtype=np.int16) for n in (nx, ny, nz)), indexing="ij"), -1)
-    parts = []
-    for o in range(min(nx, int(np.ceil(0.5 * ny)))):
-        parts.append(index[nx - o - 1].reshape(-1, 3))
-        parts.append(index[: nx - o - 1, o].reshape(-1, 3))
-        if ny - o - 1 != o:
-            parts.append(index[: nx - o - 1, ny - o - 1].reshape(-1, 3))
-    order = np.concatenate(parts)
-    order.setflags(write=False)
-    return order
+@nb.njit(cache=True)
+def _fill_shell_visits(nx: int, ny: int, nz: int) -> NDArray[np.uint32]:
+    """The visits of :func:`_shell_visits`, written in place (no (N, 3) index arrays: those cost
+    ~100 MB at the first frame, which then set the process's peak memory)."""
+    nby, nbz = _padded_bricks(ny), _padded_bricks(nz)
+    shells = min(nx, (ny + 1) // 2)
+    n = 0
+    for o in range(shells):
+        sides = 1 if ny - o - 1 == o else 2
+        n += (ny + sides * (nx - o - 1)) * nz
+    visits = np.empty(n, dtype=np.uint32)
+    i = 0
+    for o in range(shells):
+        for y in range(ny):
+            for z in range(nz):
+                visits[i] = _brick(nx - o - 1 + _PAD, y + _PAD, z + _PAD, nby, nbz)
+                i += 1
+        for side in range(1 if ny - o - 1 == o else 2):
+            y = o if side == 0 else ny - o - 1
+            for x in range(nx - o - 1):
+                for z in range(nz):
+                    visits[i] = _brick(x + _PAD, y + _PAD, z + _PAD, nby, nbz)
+                    i += 1
+    return visits
 
 
 @cache
 def _shell_visits(nx: int, ny: int, nz: int) -> NDArray[np.uint32]:
-    """:func:`_shell_order` as brick offsets of the padded grid (a visit then loads one number, not
-    three coordinates to combine)."""
-    x, y, z = (_shell_order(nx, ny, nz).astype(np.int64) + _PAD).T
-    nby, nbz = (_padded_bricks(n) for n in (ny, nz))
-    visits = np.asarray(_brick(x, y, z, nby, nbz)).astype(np.uint32)
+    """Brick offsets of the padded grid (a visit then loads one number, not three coordinates to
+    combine) of the voxels in the reference's order: per shell o, slab x = nx-1-o, then the side
+    slabs y = o and y = ny-1-o (x < nx-1-o), each in (x, y, z) C order."""
+    visits = _fill_shell_visits(nx, ny, nz)
     visits.setflags(write=False)
     return visits
 

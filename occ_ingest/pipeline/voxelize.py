@@ -326,6 +326,7 @@ def compute(
                 scan.xyz_rows, scan.label_values, scan.label_index, T_frame_world @ poses[scan_index]
             )
         occupied, labels = aggregated.result()
+        del aggregated  # its label counts (X, Y, Z, L) are not needed during visibility
         future = window[1:] or (frame,)
         origins = np.stack([(T_frame_world @ poses[s])[:3, 3] for s in (frame, *future)])
     with timer("visibility"):
