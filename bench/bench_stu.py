@@ -13,8 +13,13 @@ and the ratios of the medians (wall and CPU seconds) are printed. Also measured,
 frame of the same data: the visibility of the reference algorithm (shared walk cache) against the
 naive one (every voxel walked from its own centre).
 
+``--visibility reference,exact`` times the default executor of each listed mode (``--jobs 1`` for
+the first only); with gen_data, every mode's ``.invalid`` / ``.occluded`` / ``.label`` files are
+compared with gen_data's (worst frame: agreement of the bits, IoU of label > 0), the held-out
+agreement a new mode must meet (>= 99.9 %, IoU >= 0.999) before it can be the default.
+
 Usage: [GEN_DATA=...] python bench/bench_stu.py [--scans 80] [--data DIR] [--repeat 3]
-       [--future 70] [--columns 1024] [--gen-data-repeat 1] [--no-naive]
+       [--future 70] [--columns 1024] [--gen-data-repeat 1] [--visibility reference] [--no-naive]
 """
 
 from __future__ import annotations
@@ -55,7 +60,7 @@ def prefix_sequence(root: Path, scans: int, target: Path) -> Path:
     return target
 
 
-def child(root: str, out: str, future: int, jobs: int) -> None:
+def child(root: str, out: str, future: int, jobs: int, visibility: str) -> None:
     """Convert once and print timings as JSON (run in a fresh process); ``jobs`` 0: the default
     executor."""
     from occ_ingest.converters.lidar.folder import open_sequence
@@ -66,7 +71,7 @@ def child(root: str, out: str, future: int, jobs: int) -> None:
     sequence = open_sequence(Path(root), "bench")
     executor = make_executor(ExecutionConfig(jobs=jobs)) if jobs else None
     started, cpu = time.perf_counter(), time.process_time()  # process time: every thread's
-    config = VoxelizeConfig(poses="file", future=future)
+    config = VoxelizeConfig(poses="file", future=future, visibility=visibility)  # type: ignore[arg-type]
     result = convert_sequence(sequence, Path(out), config, executor, force=True)
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -83,8 +88,8 @@ def child(root: str, out: str, future: int, jobs: int) -> None:
     )
 
 
-def run_child(root: Path, out: Path, future: int, jobs: int) -> dict:
-    command = [sys.executable, __file__, "--child", str(root), str(out), str(future), str(jobs)]
+def run_child(root: Path, out: Path, future: int, jobs: int, visibility: str = "reference") -> dict:
+    command = [sys.executable, __file__, "--child", str(root), str(out), str(future), str(jobs), visibility]
     proc = subprocess.run(command, capture_output=True, text=True, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -126,6 +131,28 @@ def run_gen_data(gen_data: Path, root: Path, out: Path, future: int) -> dict:
     }
 
 
+def agreement(ours: Path, theirs: Path) -> dict[str, float]:
+    """Worst frame of ``ours`` (a voxels folder) against gen_data's output folder: share of equal
+    ``.invalid`` and ``.occluded`` bits, IoU of ``.label`` > 0 (occupancy)."""
+    import numpy as np
+
+    def bits(path: Path) -> np.ndarray:
+        return np.unpackbits(np.fromfile(path, dtype=np.uint8)).astype(bool)
+
+    worst = {"frames": 0.0, "invalid": 1.0, "occluded": 1.0, "iou": 1.0}
+    for label in sorted(theirs.glob("*.label")):
+        mine = ours / label.name
+        if not mine.exists():
+            raise SystemExit(f"{mine}: gen_data wrote this frame, occ-ingest did not")
+        worst["frames"] += 1
+        for ext in ("invalid", "occluded"):
+            same = np.mean(bits(mine.with_suffix(f".{ext}")) == bits(label.with_suffix(f".{ext}")))
+            worst[ext] = min(worst[ext], float(same))
+        a, b = np.fromfile(mine, dtype=np.uint16) > 0, np.fromfile(label, dtype=np.uint16) > 0
+        worst["iou"] = min(worst["iou"], float((a & b).sum() / max((a | b).sum(), 1)))
+    return worst
+
+
 def visibility_ratio(root: Path) -> tuple[float, float]:
     """Seconds of reference vs naive (exact) visibility on frame 0's aggregated grid."""
     import numpy as np
@@ -164,12 +191,18 @@ def main() -> None:
     parser.add_argument("--future", type=int, default=70, help="future scans per frame (window size)")
     parser.add_argument("--columns", type=int, default=1024, help="simulated columns per scan")
     parser.add_argument("--gen-data-repeat", type=int, default=1)
+    parser.add_argument(
+        "--visibility", default="reference", help="comma-separated --visibility modes (default executor each)"
+    )
     parser.add_argument("--no-naive", action="store_true", help="skip the slow naive visibility baseline")
-    parser.add_argument("--child", nargs=4, metavar=("ROOT", "OUT", "FUTURE", "JOBS"), help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--child", nargs=5, metavar=("ROOT", "OUT", "FUTURE", "JOBS", "MODE"), help=argparse.SUPPRESS
+    )
     args = parser.parse_args()
     if args.child:
-        child(args.child[0], args.child[1], int(args.child[2]), int(args.child[3]))
+        child(args.child[0], args.child[1], int(args.child[2]), int(args.child[3]), args.child[4])
         return
+    modes = args.visibility.split(",")
     work = Path(tempfile.mkdtemp(prefix="bench-stu-"))
     data = args.data or work / "data"
     if not (data / "bench" / "poses.txt").exists():
@@ -178,7 +211,9 @@ def main() -> None:
     gen_data = Path(os.environ["GEN_DATA"]) if os.environ.get("GEN_DATA") else None
     print(f"load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     run_child(prefix_sequence(data, 10, work / "warm"), work / "warm-up", args.future, 1)  # numba's cache
-    variants = {"occ-ingest (default executor)": 0, "occ-ingest --jobs 1": 1}
+    # name -> (jobs, visibility mode); the first mode also at --jobs 1
+    variants = {"occ-ingest (default executor)": (0, modes[0]), "occ-ingest --jobs 1": (1, modes[0])}
+    variants |= {f"occ-ingest --visibility {mode} (default executor)": (0, mode) for mode in modes[1:]}
     runs: dict[str, list[dict]] = {name: [] for name in variants}
     if gen_data is not None:
         runs["gen_data"] = []
@@ -187,8 +222,9 @@ def main() -> None:
     # (auto_da_alloc; 60-76 ms per 8 MB file here, against ~3 ms for a new file or an older one).
     for run in range(max(args.repeat, args.gen_data_repeat if gen_data else 0)):
         if run < args.repeat:
-            for name, jobs in variants.items():
-                runs[name].append(run_child(data, work / f"out-{jobs}-{run}", args.future, jobs))
+            for name, (jobs, mode) in variants.items():
+                out = work / f"out-{jobs}-{mode}-{run}"
+                runs[name].append(run_child(data, out, args.future, jobs, mode) | {"out": out})
         if gen_data is not None and run < args.gen_data_repeat:
             runs["gen_data"].append(run_gen_data(gen_data, data, work / f"gen-data-{run}", args.future))
         print(f"  round {run + 1} done, load {os.getloadavg()[0]:.2f}", flush=True)
@@ -218,6 +254,13 @@ def main() -> None:
             print(
                 f"gen_data / {name}: {medians['gen_data'][0] / medians[name][0]:.1f}x wall, "
                 f"{medians['gen_data'][1] / medians[name][1]:.1f}x CPU (ratios of the medians)"
+            )
+        for name in variants:
+            worst = agreement(runs[name][0]["out"] / "bench" / "voxels", work / "gen-data-0")
+            print(
+                f"{name} against gen_data, worst of {worst['frames']:.0f} frames: .invalid equal on "
+                f"{100 * worst['invalid']:.3f} % of the voxels, .occluded on "
+                f"{100 * worst['occluded']:.3f} %, occupancy IoU {worst['iou']:.4f}"
             )
     if not args.no_naive:
         reference, naive = visibility_ratio(data)
