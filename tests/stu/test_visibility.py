@@ -129,3 +129,18 @@ def test_bad_arguments() -> None:
         occluded_and_invalid(occ, ORIGIN, GRID, mode="fast")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"occupancy shape \(40, 40, 4\) does not match the grid"):
         occluded_and_invalid(occ[:, :, :4], ORIGIN, GRID)
+
+
+def test_reference_visit_order_outer_shells_first() -> None:
+    """Per shell o: the slab x = nx-1-o, then the side slabs y = o and y = ny-1-o below it (the
+    reference's order, duplicates included), as brick offsets of the padded grid."""
+    from occ_ingest.kernel.visibility import _padded_bricks, _shell_visits, _voxel
+
+    dims = (3, 4, 1)
+    visits = _shell_visits(*dims)
+    nby, nbz = _padded_bricks(dims[1]), _padded_bricks(dims[2])
+    order = [_voxel(int(v), nby, nbz) for v in visits]
+    shell_0 = [(2, 0, 0), (2, 1, 0), (2, 2, 0), (2, 3, 0), (0, 0, 0), (1, 0, 0), (0, 3, 0), (1, 3, 0)]
+    shell_1 = [(1, 0, 0), (1, 1, 0), (1, 2, 0), (1, 3, 0), (0, 1, 0), (0, 2, 0)]
+    assert order == shell_0 + shell_1
+    assert not visits.flags.writeable
