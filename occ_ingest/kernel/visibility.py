@@ -279,14 +279,28 @@ def _pass(
 
 @nb.njit(cache=True, nogil=True)
 def _hidden(visits: NDArray[np.uint32], cells: NDArray[np.uint8]) -> NDArray[np.uint32]:
-    """The brick offsets ``visits`` whose cell has the hidden bit, in order."""
-    out = np.empty_like(visits)
+    """The brick offsets ``visits`` whose cell has the hidden bit, in order (counted first, so the
+    list lives at its own size: it is held through every pass)."""
+    n = 0
+    for i in range(visits.shape[0]):
+        if cells[np.uint64(visits[i])] & _HIDDEN:
+            n += 1
+    out = np.empty(n, dtype=visits.dtype)
     n = 0
     for i in range(visits.shape[0]):
         if cells[np.uint64(visits[i])] & _HIDDEN:
             out[n] = visits[i]
             n += 1
-    return out[:n]
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _mark_hidden(cells: NDArray[np.uint8], seen: NDArray[np.bool_]) -> None:
+    """Set the hidden bit of the cells (brick layout) that do not see the origin (``seen``), are not
+    occupied and are not padding, in place (as numpy expressions this took ~11 MB of temporaries)."""
+    for i in range(cells.shape[0]):
+        if not seen[i] and not cells[i] & (_OCCUPIED | _STOP):
+            cells[i] |= _HIDDEN
 
 
 def occluded_and_invalid(
@@ -330,8 +344,8 @@ def occluded_and_invalid(
         cells, stamp, results, first_walk, dims, order, origins_vox[0].astype(np.float32), seen, inherit, True
     )
     occluded = ~_from_bricks(seen, dims)
-    hidden = ~seen & ((cells & (_OCCUPIED | _STOP)) == 0)  # brick layout, padding excluded
-    cells |= hidden.view(np.uint8) * np.uint8(_HIDDEN)
+    _mark_hidden(cells, seen)
+    seen = np.zeros(0, dtype=bool)  # the invalid passes do not write it
     remaining = _hidden(order, cells)
     n_hidden = n_listed = remaining.shape[0]
     # A repeated origin is traced again, as the reference does: its walks start only from the hidden
