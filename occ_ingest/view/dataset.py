@@ -177,20 +177,12 @@ def view_dataset(
     n_frames = len(source.frames)
     if config.pred is not None:
         # Every prediction is read and checked before anything is written.
-        read = 0
-
-        def advance() -> None:
-            nonlocal read
-            read += 1
-            if progress is not None:
-                progress("predictions", read, n_frames)
-
         shown = ShownPredictions.open(
             config.pred,
             source,
             from_logits=config.from_logits,
             threshold=config.threshold,
-            progress=advance,
+            progress=progress,
             score_config=config.score_config,
         )
         description += shown.describe()

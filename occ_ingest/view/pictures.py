@@ -234,19 +234,11 @@ def render_dataset(
         box_set = read_shown_boxes(config.boxes, config.boxes_format, config.boxes_calib)
     shown = None
     if config.pred is not None:
-        read = 0
-
-        def advance() -> None:
-            nonlocal read
-            read += 1
-            if progress is not None:
-                progress("predictions", read, len(source.frames))
-
         shown = ShownPredictions.open(
             config.pred,
             source,
             from_logits=config.from_logits,
-            progress=advance,
+            progress=progress,
             score_config=config.score_config,
         )
     stage = config.out.parent / f".{config.out.name}.{os.getpid()}.tmp"

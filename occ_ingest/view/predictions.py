@@ -261,11 +261,11 @@ class ShownPredictions:
         *,
         from_logits: bool = False,
         threshold: float | None = None,
-        progress: Callable[[], None] | None = None,
+        progress: Callable[[str, int, int], None] | None = None,
         score_config: OodScoreConfig | None = None,
     ) -> ShownPredictions:
         """Find and read every selected frame's prediction and ground truth once, so bad input
-        fails before any output (``progress`` is called after each frame)."""
+        fails before any output (``progress("predictions", read, total)`` after each frame)."""
         if source.layout != "vaa-stu":
             raise InputError(f"{source.seq_dir}: --pred needs a VAA-STU dataset (written by occ-ingest stu)")
         inputs = find_prediction_inputs(pred, source.seq, source.frames, source.labels_dir, source.seq_dir)
@@ -273,7 +273,15 @@ class ShownPredictions:
         def load(path: Path) -> tuple[NDArray[np.float64], NDArray[np.uint8] | None]:
             return load_scores(path, from_logits=from_logits, score_config=score_config, grid=source.grid)
 
-        summary = summarise_scores(inputs, source.label_map, load, threshold, progress=progress)
+        read = 0
+
+        def advance() -> None:
+            nonlocal read
+            read += 1
+            if progress is not None:
+                progress("predictions", read, len(source.frames))
+
+        summary = summarise_scores(inputs, source.label_map, load, threshold, progress=advance)
         return cls(
             inputs=inputs,
             summary=summary,
