@@ -154,10 +154,10 @@ def fixed_frame(
         if name not in frames:
             continue
         try:
-            edges = buffer.path(name, camera_frame)
+            moving = dynamic_edges_on_path(buffer, name, camera_frame)
         except CalibrationError:
             continue
-        if wanted or any((p, c) in set(buffer.dynamic_edges) for p, c, _ in edges):
+        if wanted or moving:
             return name
     return None
 
