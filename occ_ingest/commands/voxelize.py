@@ -120,9 +120,10 @@ def voxelize(
         bool,
         typer.Option(
             "--deskew/--no-deskew",
-            help="With kiss-icp poses and per-point times (Ouster, most PointCloud2 drivers): "
-            "motion-compensate each scan to its last point, the instant of its kiss-icp pose, for "
-            "odometry and aggregation alike. No effect on scans without per-point times.",
+            help="With per-point times (Ouster, most PointCloud2 drivers): motion-compensate each "
+            "scan, with kiss-icp poses to its last point (the instant of its kiss-icp pose, for "
+            "odometry and aggregation alike), with tf or file poses along the recorded trajectory. "
+            "No effect on scans without per-point times.",
             rich_help_panel=PANEL_AGG,
         ),
     ] = True,
