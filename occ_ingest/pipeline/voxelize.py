@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from occ_ingest.calib.kitti import KittiCalib, write_calib
 from occ_ingest.dataset.vaa_stu import FrameGrids, VaaStuLayout
 from occ_ingest.errors import ConfigError, FormatError, InputError, OccIngestError
+from occ_ingest.execution import heap
 from occ_ingest.execution.local import Executor
 from occ_ingest.formats.poses import write_poses
 from occ_ingest.formats.times import write_times
@@ -479,6 +480,7 @@ class FrameWorker:
         self.labeller = labeller
         self.anchors = anchors  # frame -> the pose its grid is built in (a camera's instant)
         self._window = ScanWindow(self.load_input)
+        heap.map_large_blocks()  # here and in every worker process (unpickling calls __init__)
 
     def __getstate__(self) -> WorkerState:
         return self.source, self.poses, self.config, self.deskew, self.labeller, self.anchors
