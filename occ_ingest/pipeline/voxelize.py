@@ -414,6 +414,13 @@ class ScanWindow:
         self._active: list[int] = []
         self._highest_started = -1
 
+    @contextlib.contextmanager
+    def exclusive(self) -> Iterator[None]:
+        """No scan is read while this is held (a source keeps a cursor or an open file: it is not
+        thread-safe, and the window reads under the same lock)."""
+        with self._lock:
+            yield
+
     def get(self, index: int, timer: StageTimer) -> GatedScan:
         with self._lock:
             if index not in self._scans:
@@ -487,6 +494,12 @@ class FrameWorker:
 
     def __setstate__(self, state: WorkerState) -> None:
         self.__init__(*state)  # type: ignore[misc]
+
+    def source_scan(self, index: int) -> Scan:
+        """Scan ``index`` as the source gives it, read while no worker thread of this worker reads
+        (for the writer's own reads while frames are computed: the live recorder, kept frames)."""
+        with self._window.exclusive():
+            return self.source.scan(index)
 
     def __call__(self, job: FrameJob) -> FrameOutcome:
         timer = StageTimer()
@@ -937,7 +950,7 @@ class SequenceRun:
         sink, timer = self.sink, self.timer
         for done, job in enumerate(self.jobs):
             if job.kept:
-                self.stats.append(_stats_from_files(sink, job, len(self.source.scan(job.frame))))
+                self.stats.append(_stats_from_files(sink, job, len(self.worker.source_scan(job.frame))))
                 self._write_image(job.frame, False)  # an interrupted run may have stopped before the image
                 self.reused += 1
                 self._report("voxelize", done + 1, len(self.jobs))
@@ -978,7 +991,7 @@ class SequenceRun:
                     calib=self.calib,
                     time_s=time_s,
                 )
-                scan = self.source.scan(job.frame)  # the frame's own scan, its finite points
+                scan = self.worker.source_scan(job.frame)  # the frame's own scan, its finite points
                 keep = finite_rows(scan.points)
                 labels_kept = None if scan.labels is None else scan.labels[keep]
                 pose = self.poses[job.frame]
