@@ -16,16 +16,15 @@ Other C libraries (macOS, musl) are left as they are.
 from __future__ import annotations
 
 import ctypes
+import functools
 import platform
-import threading
 
 LARGE_BLOCK_BYTES = 4 * 2**20
 """Blocks of this size and more are mapped on their own pages (and unmapped when freed)."""
 _M_MMAP_THRESHOLD = -3  # glibc's malloc.h
-_lock = threading.Lock()
-_state: list[bool] = []  # the outcome of the first call, once made
 
 
+@functools.cache  # two first calls at once would both set the same value: harmless
 def map_large_blocks() -> bool:
     """Fix glibc's mmap threshold at :data:`LARGE_BLOCK_BYTES` for this process (once; later calls
     return the first one's outcome). Returns False where the C library is not glibc or refuses.
@@ -33,13 +32,6 @@ def map_large_blocks() -> bool:
     Process-wide: it also applies to the caller's own allocations, which then return memory to the
     system as soon as a large block is freed.
     """
-    with _lock:
-        if not _state:
-            _state.append(_set_threshold(LARGE_BLOCK_BYTES))
-        return _state[0]
-
-
-def _set_threshold(size: int) -> bool:
     if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
         return False
     try:
@@ -47,4 +39,4 @@ def _set_threshold(size: int) -> bool:
     except (OSError, AttributeError):
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    return bool(mallopt(_M_MMAP_THRESHOLD, size))
+    return bool(mallopt(_M_MMAP_THRESHOLD, LARGE_BLOCK_BYTES))
